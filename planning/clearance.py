@@ -53,7 +53,9 @@ class BatchKinematics:
     tests check it against Pinocchio."""
 
     def __init__(self, model: Any) -> None:
-        self._joints: list[tuple[int, FloatArray, FloatArray, FloatArray, FloatArray, bool, int]] = []
+        self._joints: list[
+            tuple[int, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, bool, int]
+        ] = []
         for j in range(1, model.njoints):
             jm = model.joints[j]
             kind = jm.shortname()
@@ -65,50 +67,44 @@ class BatchKinematics:
                 raise PlanningError(f"batch kinematics: joint type {kind} is not supported")
             prismatic = "Prismatic" in kind or kind[-2] == "P"
             pl = model.jointPlacements[j]
+            r_pl = pl.rotation.copy()
             k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+            # R_pl R(q) = R_pl + sin(q) R_pl K + (1 - cos(q)) R_pl K^2: three constant matrices
             self._joints.append(
-                (
-                    int(model.parents[j]),
-                    pl.rotation.copy(),
-                    pl.translation.copy(),
-                    axis,
-                    k,
-                    prismatic,
-                    jm.idx_q,
-                )
-            )
+                (int(model.parents[j]), r_pl, pl.translation.copy(), axis, r_pl @ k, r_pl @ k @ k, prismatic,
+                 jm.idx_q)
+            )  # fmt: skip
         self._model = model
 
     def joints(self, qs: FloatArray) -> tuple[list[FloatArray], list[FloatArray]]:
         """Rotations (T, 3, 3) and positions (T, 3) of every joint (index 0: the universe)."""
         qs = np.atleast_2d(qs)
         t = qs.shape[0]
-        rots = [np.broadcast_to(np.eye(3), (t, 3, 3))]
-        poss = [np.zeros((t, 3))]
-        for parent, r_pl, p_pl, axis, k, prismatic, iq in self._joints:
+        rots: list[FloatArray] = [np.broadcast_to(np.eye(3), (t, 3, 3))]
+        poss: list[FloatArray] = [np.zeros((t, 3))]
+        for parent, r_pl, p_pl, axis, rk, rkk, prismatic, iq in self._joints:
             r_par, p_par = rots[parent], poss[parent]
-            r = r_par @ r_pl
             p = p_par + r_par @ p_pl
             q = qs[:, iq]
             if prismatic:
+                r = r_par @ r_pl
                 p = p + (r @ axis) * q[:, None]
             else:
-                s, c = np.sin(q)[:, None, None], np.cos(q)[:, None, None]
-                r = r @ (np.eye(3) + s * k + (1 - c) * (k @ k))
+                local = r_pl + np.sin(q)[:, None, None] * rk + (1 - np.cos(q))[:, None, None] * rkk
+                r = local if parent == 0 else r_par @ local
             rots.append(r)
             poss.append(p)
         return rots, poss
 
-    def frames(self, qs: FloatArray, frame_ids: list[int]) -> tuple[FloatArray, FloatArray]:
-        """Rotations (T, F, 3, 3) and positions (T, F, 3) of the given frames."""
-        rots, poss = self.joints(qs)
-        out_r, out_p = [], []
-        for fid in frame_ids:
-            f = self._model.frames[fid]
-            j = f.parentJoint
-            out_r.append(rots[j] @ f.placement.rotation)
-            out_p.append(poss[j] + rots[j] @ f.placement.translation)
-        return np.stack(out_r, axis=1), np.stack(out_p, axis=1)
+    def frame(
+        self, rots: list[FloatArray], poss: list[FloatArray], frame_id: int, rotation: bool = False
+    ) -> tuple[FloatArray | None, FloatArray]:
+        """Rotation (T, 3, 3) (None unless `rotation`) and position (T, 3) of a frame, from the joints'
+        placements `joints` returned."""
+        f = self._model.frames[frame_id]
+        r = rots[f.parentJoint]
+        p = poss[f.parentJoint] + r @ f.placement.translation
+        return (r @ f.placement.rotation if rotation else None), p
 
 
 class ClearanceCheck:
@@ -129,6 +125,8 @@ class ClearanceCheck:
         self._radii = np.array(radii) + margin_m
         self._lo = np.array([b.lo for b in self.config.keep_out]).reshape(-1, 3)
         self._hi = np.array([b.hi for b in self.config.keep_out]).reshape(-1, 3)
+        self._lo_grown = self._lo[None] - self._radii[:, None, None]  # (N, B, 3)
+        self._hi_grown = self._hi[None] + self._radii[:, None, None]
         self._rim = np.array(RIM_OFFSETS)
         self._fk = BatchKinematics(self._model)
 
@@ -136,14 +134,16 @@ class ClearanceCheck:
         """Sphere centres (len(qs), N, 3) [m], in the order of `SafetyLayer.spheres`."""
         nf = len(self._frames)
         mids = [(a, b) for a, b in ((0, 1), (2, 3)) if b < nf]
-        rots, poss = self._fk.frames(qs, [fid for fid, _ in self._frames] + [self._racket])
-        rc, pc = rots[:, -1], poss[:, -1]
+        rots, poss = self._fk.joints(qs)
+        links = np.stack([self._fk.frame(rots, poss, fid)[1] for fid, _ in self._frames], axis=1)
+        rc, pc = self._fk.frame(rots, poss, self._racket, rotation=True)
+        assert rc is not None
         rim = (
             pc[:, None, :]
             + self._rim[None, :, :1] * rc[:, None, :, 0]
             + self._rim[None, :, 1:] * rc[:, None, :, 1]
         )
-        parts = [poss[:, :nf]] + [0.5 * (poss[:, a : a + 1] + poss[:, b : b + 1]) for a, b in mids] + [rim]
+        parts = [links] + [0.5 * (links[:, a : a + 1] + links[:, b : b + 1]) for a, b in mids] + [rim]
         return np.concatenate(parts, axis=1)
 
     def check(self, traj: JointTrajectory, state: JointState | None = None) -> None:
@@ -177,10 +177,12 @@ class ClearanceCheck:
         n = max(2, int(np.ceil((traj.t_end - t_start) / c.collision_check_dt_s)) + 1)
         times = np.linspace(t_start, traj.t_end, n)
         centres = self.centres(sample_many(traj, times))  # (T, N, 3)
-        r = self._radii[None, :, None, None]
-        pts = centres[:, :, None, :]  # (T, N, 1, 3) against boxes (1, 1, B, 3) grown by radii (1, N, 1, 1)
-        inside = np.all((pts > self._lo[None, None] - r) & (pts < self._hi[None, None] + r), axis=3)
-        if np.any(inside):
+        # each sphere (T, N) against each box grown by its radius (N, B), one axis at a time
+        inside = np.ones((centres.shape[0], centres.shape[1], self._lo.shape[0]), dtype=bool)
+        for ax in range(3):
+            x = centres[:, :, ax, None]
+            inside &= (x > self._lo_grown[None, :, :, ax]) & (x < self._hi_grown[None, :, :, ax])
+        if inside.any():
             k, i, b = np.argwhere(inside)[0]
             raise PlanningError(
                 f"keep-out: the arm enters the {c.keep_out[b].name} zone at t = {times[k] - traj.t0:.3f} s "

@@ -34,8 +34,6 @@ class HitPlannerConfig:
         slow_net_margin_m: when a swing is too slow for the configured return, the candidate is tried
             again with the ball passing this far over the net [m] (a slower ball, a slower racket);
             None: no second try.
-        coarse_aim_m: landing tolerance of the first, coarse aim of each candidate [m] (the fine aim
-            follows only for a feasible swing).
         keep_within_m, keep_within_mps: a running plan is kept while each new prediction puts the ball
             at its hit time within this distance [m] and velocity [m/s] of the plan's (0: re-plan on
             every prediction).
@@ -56,7 +54,7 @@ class HitPlannerConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     commit_s: float = 0.06
     latency_s: float = 0.0
-    sample_dt_s: float = 0.002
+    sample_dt_s: float = 0.005
     limit_fraction: float = 0.99
     hit_acceleration_fraction: float = 0.5
     slow_net_margin_m: float | None = 0.45
@@ -64,7 +62,6 @@ class HitPlannerConfig:
     keep_within_m: float = 0.01
     replan_candidates: int = 2
     keep_within_mps: float = 0.1
-    coarse_aim_m: float = 0.05
     verify_with_safety_layer: bool = False
     reuse_hit_within_m: float = 0.15
     precheck_factor: float = 1.1
@@ -77,5 +74,4 @@ class HitPlannerConfig:
         check_range(self, "limit_fraction", 0.1, 1.0)
         check_range(self, "hit_acceleration_fraction", 0.0, 1.0)
         check_range(self, "precheck_factor", 1.0, 10.0)
-        check_range(self, "coarse_aim_m", 0.0, 1.0)
         check(self.reuse_hit_within_m >= 0, self, "reuse_hit_within_m", ">= 0", self.reuse_hit_within_m)

@@ -2,7 +2,10 @@
 
 Both problems are small dense QPs over the joint vector, set up once per robot with a fixed sparsity
 pattern, then updated (`OSQP.update(Px=..., q=..., Ax=..., l=..., u=...)`) and warm-started from the
-previous solution at each call. Kinematics and Jacobians come from Pinocchio (world frame,
+previous solution at each call. Each step first solves the unconstrained problem (one 6 x 6 linear
+solve): when that minimiser already meets every constraint it is the QP's solution and OSQP is not
+called (most late IK steps and nearly every hit-velocity solve: the bounds are inactive); otherwise
+OSQP solves the QP. Kinematics and Jacobians come from Pinocchio (world frame,
 `LOCAL_WORLD_ALIGNED`: linear rows J_v, angular rows J_w).
 
 Pose (iterated differential IK, a Gauss-Newton step per QP, e.g. Caron's pink formulation):
@@ -142,10 +145,20 @@ class _QP:
             max_iter=400, polishing=False, warm_starting=True,
         )  # fmt: skip
         self.n = n
+        self.shortcuts = self.osqp_solves = 0  # solves that needed no iteration, and OSQP's
 
     def solve(
         self, p: FloatArray, q: FloatArray, a: FloatArray, lo: FloatArray, hi: FloatArray
     ) -> FloatArray | None:
+        """The minimiser of x^T p x / 2 + q^T x subject to lo <= a x <= hi (p symmetric positive
+        definite): the unconstrained one, -p^-1 q, when it meets every constraint (then it is the QP's
+        solution, no iteration needed), else OSQP's, warm-started from its last solution."""
+        x: FloatArray = np.linalg.solve(p, -q).astype(np.float64, copy=False)
+        r = a @ x
+        if bool(np.all(r >= lo - 1e-9)) and bool(np.all(r <= hi + 1e-9)):
+            self.shortcuts += 1
+            return x
+        self.osqp_solves += 1
         self.solver.update(Px=p[self._p_idx], q=q, Ax=a[self._a_idx], l=lo, u=hi)
         res = self.solver.solve(raise_error=False)
         if res.info.status_val not in (1, 2) or res.x is None or not np.all(np.isfinite(res.x)):

@@ -10,15 +10,14 @@ One `plan` call:
    re-plan tries the running plan's hit time first, `candidate_at`); for each, until one succeeds:
    a. a first test (when the arm is at rest): the fastest motion to the region cell's seed must fit
       the time to the hit;
-   b. a first racket pose by IK for a first normal (`planning.racket.first_normal`, no flight
-      solved; `RacketIK.solve_pose` seeded by the previous hit, the arm's configuration or the
-      region's cell), and (from rest) the fastest motion to it must fit the time to the hit;
-   c. the racket state that lands the ball on the target (`planning.racket.aim`), and the pose
-      for its normal, from the first one,
-   d. the hit joint velocity (`RacketIK.solve_velocity`),
-   e. the Ruckig swing to the hit state at the hit time, follow-through and return
+   b. the racket state that lands the ball on the target (`planning.racket.aim`, warm-started from
+      the last solve), and the racket pose for its normal (`RacketIK.solve_pose`, seeded by the
+      previous hit, the arm's configuration or the region's cell); from rest, the fastest motion to
+      that pose must fit the time to the hit;
+   c. the hit joint velocity (`RacketIK.solve_velocity`),
+   d. the Ruckig swing to the hit state at the hit time, follow-through and return
       (`planning.motion.swing`; a hit too soon for the fastest swing fails here),
-   f. the trajectory, sampled, checked against the safety layer's rules (`planning.clearance`, and
+   e. the trajectory, sampled, checked against the safety layer's rules (`planning.clearance`, and
       `SafetyLayer.check` itself when `verify_with_safety_layer`);
 4. a `PlanResult`: the trajectory (None when every candidate failed) and its diagnostics.
 """
@@ -37,8 +36,8 @@ from planning.clearance import ClearanceCheck
 from planning.config import HitPlannerConfig
 from planning.hit_point import CONTACT_OFFSET_M, HitCandidate, candidate_at, candidates
 from planning.ik import RacketIK
-from planning.motion import TooSlow, approach, fastest_s, hit_acceleration, swing
-from planning.racket import RacketModel, RacketState, aim, first_normal
+from planning.motion import TooSlow, fastest_s, hit_acceleration, swing
+from planning.racket import RacketModel, RacketState, aim
 from planning.region import HittingRegion, hitting_region
 from planning.result import PlanDiagnostics, PlanResult
 from prediction.physics import DEFAULT, PhysicsConfig, bounce
@@ -214,55 +213,28 @@ class HitPlanner:
                 f"too slow: reaching even the region's seed takes {fastest:.3f} s, the hit is in "
                 f"{cand.t - t0:.3f} s"
             )
-        tic = time.perf_counter()
         w_in = spin_at(prediction, cand.t, cfg.physics)
-        guess, _ = self._aim_start(target, cfg.racket)
-        # the pose for a first normal (no flight solved) tells whether the swing can be in time at all
-        n0 = first_normal(cand.ball_pos, cand.ball_vel, w_in, guess, cfg.racket, cfg.physics)
-        timings["aim"] += time.perf_counter() - tic
-        tic = time.perf_counter()
         seeds = [q0, cand.seed]  # from the arm's configuration: the least motion; else the region's
         if (
             self._last_q_hit is not None
             and np.linalg.norm(self._last_q_hit[0] - cand.ball_pos) < cfg.reuse_hit_within_m
         ):
             seeds.insert(0, self._last_q_hit[1])
-        pose = None
-        for seed in seeds:
-            pose = self.ik.solve_pose(cand.ball_pos - CONTACT_OFFSET_M * n0, n0, seed, coarse=10.0)
-            if pose.reached:
-                break
-        timings["ik"] += time.perf_counter() - tic
-        if pose is None or not pose.reached:
-            raise PlanningError(
-                f"IK: racket pose not reached (error {pose.position_error_m if pose else math.nan:.3f} m, "
-                f"{pose.normal_error_rad if pose else math.nan:.3f} rad)"
-            )
-        tic = time.perf_counter()
-        fastest = fastest_s(self.spec, q0, dq0, ddq0, pose.q, cfg.limit_fraction) if at_rest else 0.0
-        timings["precheck"] += time.perf_counter() - tic
-        if fastest > cfg.precheck_factor * (cand.t - t0):
-            raise PlanningError(
-                f"too slow: reaching the hit pose at rest takes {fastest:.3f} s, the hit is in "
-                f"{cand.t - t0:.3f} s"
-            )
 
         # the return first as configured; when the swing is too slow for it, a higher, slower return
         # (less racket speed, so less joint speed to reach) if configured
         models = [cfg.racket]
         if cfg.slow_net_margin_m is not None and cfg.slow_net_margin_m > cfg.racket.net_margin_m:
             models.append(dataclasses.replace(cfg.racket, net_margin_m=cfg.slow_net_margin_m))
-        q_first = pose.q
         for k, model in enumerate(models):
             try:
-                rs, pose, vel, sw = self._stroke(
-                    cand, w_in, target, t0, q0, dq0, ddq0, q_first, model, timings
-                )
+                rs, pose, vel, sw = self._stroke(cand, w_in, target, t0, q0, dq0, ddq0, seeds, at_rest, model,
+                                                 timings)  # fmt: skip
                 break
             except PlanningError as exc:
                 # a slower return helps a swing that is a little too slow (or a racket too fast)
-                near = exc.fastest_s <= 1.25 * exc.available_s if isinstance(exc, TooSlow) else True
-                if k + 1 == len(models) or not near or not str(exc).startswith(("too slow", "hit velocity")):
+                near = isinstance(exc, TooSlow) and exc.fastest_s <= 1.25 * exc.available_s
+                if k + 1 == len(models) or not (near or str(exc).startswith("hit velocity")):
                     raise
         if k > 0:
             diag.tried.append(
@@ -334,61 +306,61 @@ class HitPlanner:
 
     def _stroke(
         self, cand: HitCandidate, w_in: FloatArray, target: FloatArray, t0: float, q0: FloatArray,
-        dq0: FloatArray, ddq0: FloatArray, q_first: FloatArray, model: RacketModel, timings: dict[str, float],
+        dq0: FloatArray, ddq0: FloatArray, seeds: list[FloatArray], at_rest: bool, model: RacketModel,
+        timings: dict[str, float],
     ) -> tuple[RacketState, Any, Any, Any]:  # fmt: skip
         """Racket state, pose, hit velocity and swing for one candidate and one return model.
 
-        Twice: first coarsely (the aim to `coarse_aim_m`, the pose to ten times the IK tolerances, the
-        approach alone) to learn cheaply whether the swing is feasible, then, warm-started from it, to
-        the full tolerances with the whole swing."""
+        The aim (warm-started from the last solve), the pose (from each of `seeds` until one reaches
+        it; the pose found is put first in `seeds`, for a next try with another model), from rest the
+        quick test that the pose can be reached in time, the hit velocity, the swing."""
         cfg = self.config
         guess, jac = self._aim_start(target, model)
-        q_start = q_first
-        rough = dataclasses.replace(model, aim_tolerance_m=max(cfg.coarse_aim_m, model.aim_tolerance_m))
-        for fine in (False, True):
-            tic = time.perf_counter()
-            rs = aim(
-                cand.ball_pos, cand.ball_vel, w_in, target, model if fine else rough, cfg.physics, guess, jac
+        tic = time.perf_counter()
+        rs = aim(cand.ball_pos, cand.ball_vel, w_in, target, model, cfg.physics, guess, jac)
+        timings["aim"] += time.perf_counter() - tic
+
+        tic = time.perf_counter()
+        racket_pos = cand.ball_pos - CONTACT_OFFSET_M * rs.normal
+        for seed in seeds:
+            pose = self.ik.solve_pose(racket_pos, rs.normal, seed)
+            if pose.reached:
+                break
+        timings["ik"] += time.perf_counter() - tic
+        if not pose.reached:
+            raise PlanningError(
+                f"IK: racket pose not reached (error {pose.position_error_m:.3f} m, "
+                f"{pose.normal_error_rad:.3f} rad)"
             )
-            guess, jac = rs.virtual_aim, rs.jacobian
-            timings["aim"] += time.perf_counter() - tic
+        seeds.insert(0, pose.q)
 
-            tic = time.perf_counter()
-            racket_pos = cand.ball_pos - CONTACT_OFFSET_M * rs.normal
-            pose = self.ik.solve_pose(racket_pos, rs.normal, q_start, coarse=1.0 if fine else 10.0)
-            q_start = pose.q
-            timings["ik"] += time.perf_counter() - tic
-            if not pose.reached:
-                raise PlanningError(
-                    f"IK: racket pose not reached (error {pose.position_error_m:.3f} m, "
-                    f"{pose.normal_error_rad:.3f} rad)"
-                )
+        tic = time.perf_counter()
+        fastest = fastest_s(self.spec, q0, dq0, ddq0, pose.q, cfg.limit_fraction) if at_rest else 0.0
+        timings["precheck"] += time.perf_counter() - tic
+        if fastest > cfg.precheck_factor * (cand.t - t0):
+            raise PlanningError(
+                f"too slow: reaching the hit pose at rest takes {fastest:.3f} s, the hit is in "
+                f"{cand.t - t0:.3f} s"
+            )
 
-            tic = time.perf_counter()
-            vel = self.ik.solve_velocity(pose.q, rs.velocity, (pose.q - q0) / max(cand.t - t0, 1e-3))
-            timings["velocity"] += time.perf_counter() - tic
-            if not vel.ok:
-                raise PlanningError(
-                    f"hit velocity: racket speed {np.linalg.norm(rs.velocity):.2f} m/s not reachable within "
-                    f"the speed limits (error {vel.velocity_error_mps:.3f} m/s)"
-                )
+        tic = time.perf_counter()
+        vel = self.ik.solve_velocity(pose.q, rs.velocity, (pose.q - q0) / max(cand.t - t0, 1e-3))
+        timings["velocity"] += time.perf_counter() - tic
+        if not vel.ok:
+            raise PlanningError(
+                f"hit velocity: racket speed {np.linalg.norm(rs.velocity):.2f} m/s not reachable within "
+                f"the speed limits (error {vel.velocity_error_mps:.3f} m/s)"
+            )
 
-            tic = time.perf_counter()
-            try:
-                ddq_hit = hit_acceleration(
-                    self.spec, vel.dq, cfg.hit_acceleration_fraction, cfg.limit_fraction
-                )
-                if not fine:
-                    approach(
-                        self.spec, q0, dq0, ddq0, pose.q, vel.dq, cand.t - t0, ddq_hit, cfg.limit_fraction
-                    )
-                    continue
-                sw = swing(
-                    self.spec, t0, q0, dq0, ddq0, pose.q, vel.dq, cand.t - t0,
-                    limit_fraction=cfg.limit_fraction, ddq_hit=ddq_hit,
-                )  # fmt: skip
-            finally:
-                timings["motion"] += time.perf_counter() - tic
+        tic = time.perf_counter()
+        try:
+            ddq_hit = hit_acceleration(self.spec, vel.dq, cfg.hit_acceleration_fraction, cfg.limit_fraction)
+            sw = swing(
+                self.spec, t0, q0, dq0, ddq0, pose.q, vel.dq, cand.t - t0,
+                limit_fraction=cfg.limit_fraction, ddq_hit=ddq_hit,
+            )  # fmt: skip
+        finally:
+            timings["motion"] += time.perf_counter() - tic
         self._aim_warm[model.net_margin_m] = (rs.virtual_aim - self._nominal(target, model), rs.jacobian)
         self._last_q_hit = (racket_pos.copy(), pose.q.copy())
         return rs, pose, vel, sw

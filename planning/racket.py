@@ -19,7 +19,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from prediction.physics import DEFAULT, PhysicsConfig, rollout
+from prediction.physics import DEFAULT, PhysicsConfig
+from prediction.single import rk4_one
 from prediction.table import BALL_RADIUS_M, GRAVITY_MPS2, NET_HEIGHT_M
 from ttbot.config import check, check_positive, check_range
 from ttbot.errors import PlanningError
@@ -67,16 +68,32 @@ class RacketModel:
         check(self.max_iterations >= 1, self, "max_iterations", ">= 1", self.max_iterations)
 
 
-def _tangential_change(
-    v_rel: FloatArray, w: FloatArray, n: FloatArray, m: RacketModel, cfg: PhysicsConfig
-) -> FloatArray:
-    vn = float(v_rel @ n)
-    slip = v_rel - vn * n - cfg.ball_radius_m * _cross3(w, n)
-    slip -= (slip @ n) * n
-    dv = -m.tangential_gain * slip
+Vec = tuple[float, float, float]
+
+
+def _tangential_change(v_rel: Vec, w: Vec, n: Vec, m: RacketModel, r: float) -> Vec:
+    """Friction's change of the tangential velocity [m/s] for a ball moving at `v_rel` [m/s] relative
+    to a blade of unit normal `n`, spinning at `w` [rad/s] (plain floats: called in tight loops)."""
+    vx, vy, vz = v_rel
+    nx, ny, nz = n
+    vn = vx * nx + vy * ny + vz * nz
+    sx = vx - vn * nx - r * (w[1] * nz - w[2] * ny)  # slip u = v_t - r (w x n)
+    sy = vy - vn * ny - r * (w[2] * nx - w[0] * nz)
+    sz = vz - vn * nz - r * (w[0] * ny - w[1] * nx)
+    sn = sx * nx + sy * ny + sz * nz
+    k = -m.tangential_gain
+    dx, dy, dz = k * (sx - sn * nx), k * (sy - sn * ny), k * (sz - sn * nz)
     cap = m.friction * (1 + m.restitution) * abs(vn)
-    mag = float(np.linalg.norm(dv))
-    return dv * (cap / mag) if mag > cap > 0 else dv
+    mag = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if mag > cap > 0:
+        f = cap / mag
+        return dx * f, dy * f, dz * f
+    return dx, dy, dz
+
+
+def _vec(a: object) -> Vec:
+    x, y, z = np.asarray(a, dtype=np.float64).reshape(3).tolist()
+    return x, y, z
 
 
 def impact(
@@ -91,12 +108,21 @@ def impact(
     velocity by dv_t = -k u (k = `tangential_gain`, capped at mu (1 + e) |v_n|), the spin by
     dw = -(m r / I) (n x dv_t). Then v_out = v_r + v_t + dv_t + v_n' n.
     """
-    n = n / np.linalg.norm(n)
-    v_rel = np.asarray(v_in, dtype=np.float64) - v_r
-    vn = float(v_rel @ n)
-    dv = _tangential_change(v_rel, np.asarray(w_in, dtype=np.float64), n, model, cfg)
-    v_out = v_r + (v_rel - vn * n) + dv - model.restitution * vn * n
-    w_out = w_in - (cfg.ball_radius_m * cfg.ball_mass_kg / cfg.ball_inertia_kgm2) * _cross3(n, dv)
+    nx, ny, nz = _vec(n)
+    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+    nx, ny, nz = nx / norm, ny / norm, nz / norm
+    vi, wi, vr = _vec(v_in), _vec(w_in), _vec(v_r)
+    rel = (vi[0] - vr[0], vi[1] - vr[1], vi[2] - vr[2])
+    vn = rel[0] * nx + rel[1] * ny + rel[2] * nz
+    dx, dy, dz = _tangential_change(rel, wi, (nx, ny, nz), model, cfg.ball_radius_m)
+    f = -(1 + model.restitution) * vn  # v_t + dv_t - e v_n n = rel - (1 + e) v_n n + dv_t
+    v_out = np.array(
+        [vr[0] + rel[0] + f * nx + dx, vr[1] + rel[1] + f * ny + dy, vr[2] + rel[2] + f * nz + dz]
+    )
+    k = cfg.ball_radius_m * cfg.ball_mass_kg / cfg.ball_inertia_kgm2  # w - k (n x dv_t)
+    w_out = np.array(
+        [wi[0] - k * (ny * dz - nz * dy), wi[1] - k * (nz * dx - nx * dz), wi[2] - k * (nx * dy - ny * dx)]
+    )
     return v_out, w_out
 
 
@@ -111,31 +137,34 @@ def racket_for(
     without friction n = (v_out - v_in) / |v_out - v_in|), iterated as a fixed point on n (to 1e-10).
     The normal parts give v_out . n = (1 + e) s - e v_in . n, so s = (v_out . n + e v_in . n) / (1 + e).
     """
-    v_in = np.asarray(v_in, dtype=np.float64)
-    v_out = np.asarray(v_out, dtype=np.float64)
-    d = v_out - v_in
-    norm = float(np.linalg.norm(d))
+    vi, vo, w = _vec(v_in), _vec(v_out), _vec(w_in)
+    r, e = cfg.ball_radius_m, model.restitution
+    dx, dy, dz = vo[0] - vi[0], vo[1] - vi[1], vo[2] - vi[2]
+    norm = math.sqrt(dx * dx + dy * dy + dz * dz)
     if norm < 1e-9:
         raise PlanningError(
             "mirror law: outgoing and incoming velocities coincide, no impact turns one into the other"
         )
-    n = d / norm
-    e = model.restitution
-    w = np.asarray(w_in, dtype=np.float64)
+    nx, ny, nz = dx / norm, dy / norm, dz / norm
+    s = 0.0
     for _ in range(iterations):
-        s = (float(v_out @ n) + e * float(v_in @ n)) / (1 + e)
-        d = v_out - v_in - _tangential_change(v_in - s * n, w, n, model, cfg)
-        n_new = d / np.linalg.norm(d)
-        done = float(np.abs(n_new - n).max()) < 1e-10
-        n = n_new
+        s = (vo[0] * nx + vo[1] * ny + vo[2] * nz + e * (vi[0] * nx + vi[1] * ny + vi[2] * nz)) / (1 + e)
+        tx, ty, tz = _tangential_change(
+            (vi[0] - s * nx, vi[1] - s * ny, vi[2] - s * nz), w, (nx, ny, nz), model, r
+        )
+        dx, dy, dz = vo[0] - vi[0] - tx, vo[1] - vi[1] - ty, vo[2] - vi[2] - tz
+        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        ux, uy, uz = dx / norm, dy / norm, dz / norm
+        done = max(abs(ux - nx), abs(uy - ny), abs(uz - nz)) < 1e-10
+        nx, ny, nz = ux, uy, uz
         if done:
             break
-    s = (float(v_out @ n) + e * float(v_in @ n)) / (1 + e)
-    if float((v_in - s * n) @ n) >= 0:
+    s = (vo[0] * nx + vo[1] * ny + vo[2] * nz + e * (vi[0] * nx + vi[1] * ny + vi[2] * nz)) / (1 + e)
+    if (vi[0] - s * nx) * nx + (vi[1] - s * ny) * ny + (vi[2] - s * nz) * nz >= 0:
         raise PlanningError(
             "mirror law: the ball would not move toward the blade (it would be hit from behind)"
         )
-    return n, s * n
+    return np.array([nx, ny, nz]), np.array([s * nx, s * ny, s * nz])
 
 
 class Shot(NamedTuple):
@@ -147,38 +176,9 @@ class Shot(NamedTuple):
     flight_s: float
 
 
-def _cross(times: FloatArray, pos: FloatArray, vel: FloatArray, axis: int, level: float, down: bool) -> int:
-    s = pos[:, axis] - level
-    hit = (s[:-1] >= 0) & (s[1:] < 0) if down else (s[:-1] < 0) & (s[1:] >= 0)
-    return int(np.argmax(hit)) if hit.any() else -1
-
-
-def _hermite(
-    u: float, h: float, p0: FloatArray, p1: FloatArray, v0: FloatArray, v1: FloatArray
-) -> FloatArray:
-    h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
-    return h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1
-
-
-def _hermite_root(
-    t0: float,
-    t1: float,
-    p0: FloatArray,
-    p1: FloatArray,
-    v0: FloatArray,
-    v1: FloatArray,
-    axis: int,
-    level: float,
-) -> tuple[float, FloatArray]:
-    """Time and position where the cubic Hermite curve between two samples crosses `level` on `axis`
-    (regula falsi on the scalar cubic, then the whole point)."""
-    h = t1 - t0
-    a0, a1, b0, b1 = (
-        float(p0[axis]) - level,
-        float(p1[axis]) - level,
-        float(v0[axis]) * h,
-        float(v1[axis]) * h,
-    )
+def _hermite_u(a0: float, a1: float, b0: float, b1: float) -> float:
+    """Where in [0, 1] the cubic Hermite curve of end values a0, a1 and end slopes b0, b1 (per unit of
+    u) crosses zero, a0 and a1 of opposite signs (regula falsi on the cubic)."""
     lo, hi, flo, fhi = 0.0, 1.0, a0, a1
     u = 0.5
     for _ in range(8):
@@ -195,30 +195,39 @@ def _hermite_root(
             lo, flo = u, f
         else:
             hi, fhi = u, f
-    return t0 + u * h, _hermite(u, h, p0, p1, v0, v1)
+    return u
 
 
-def _cross3(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Cross product of two 3-vectors (np.cross costs ~10 us a call)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+def _hermite(u: float, h: float, s0: list[float], s1: list[float], axis: int) -> float:
+    """Coordinate `axis` at `u` of the cubic Hermite curve between states [p, v, ...] s0 and s1 a time
+    `h` [s] apart."""
+    h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+    return h00 * s0[axis] + h10 * h * s0[axis + 3] + h01 * s1[axis] + h11 * h * s1[axis + 3]
 
 
 def fly(
     pos: FloatArray, vel: FloatArray, spin: FloatArray, model: RacketModel, cfg: PhysicsConfig,
     horizon_s: float | None = None,
 ) -> Shot:  # fmt: skip
-    """Fly an outgoing ball (no bounce) for up to `horizon_s` [s] (default `max_flight_s`) and report
-    where it crosses the net plane and lands (z = r)."""
-    r = rollout(pos, vel, spin, duration_s=horizon_s or model.max_flight_s, cfg=cfg, bounces=False)
-    t, p, v = r.times, r.pos[0], r.vel[0]
+    """Fly an outgoing ball (no bounce) for up to `horizon_s` [s] (default `max_flight_s`) in RK4 steps
+    of `cfg.dt_s` and report where it first crosses the net plane (x = 0, going up in x) and first
+    comes down to z = r, both interpolated between steps by the cubic Hermite curve of the states."""
+    dt, r = cfg.dt_s, cfg.ball_radius_m
+    c = (cfg.k_drag, cfg.k_viscous, cfg.k_magnus, cfg.gravity_mps2)
+    s = [*_vec(pos), *_vec(vel), *_vec(spin)]
     net_z, landing, flight = math.nan, np.full(2, np.nan), math.nan
-    i = _cross(t, p, v, 0, 0.0, down=False)
-    if i >= 0:
-        net_z = float(_hermite_root(t[i], t[i + 1], p[i], p[i + 1], v[i], v[i + 1], 0, 0.0)[1][2])
-    j = _cross(t, p, v, 2, cfg.ball_radius_m, down=True)
-    if j >= 0:
-        tl, pl = _hermite_root(t[j], t[j + 1], p[j], p[j + 1], v[j], v[j + 1], 2, cfg.ball_radius_m)
-        landing, flight = pl[:2].copy(), tl
+    for i in range(int(math.ceil((horizon_s or model.max_flight_s) / dt - 1e-9))):
+        s1 = rk4_one(s, dt, c, cfg.k_spin_decay)
+        if math.isnan(net_z) and s[0] < 0 <= s1[0]:
+            u = _hermite_u(s[0], s1[0], s[3] * dt, s1[3] * dt)
+            net_z = _hermite(u, dt, s, s1, 2)
+        if math.isnan(flight) and s[2] >= r > s1[2]:
+            u = _hermite_u(s[2] - r, s1[2] - r, s[5] * dt, s1[5] * dt)
+            landing = np.array([_hermite(u, dt, s, s1, 0), _hermite(u, dt, s, s1, 1)])
+            flight = (i + u) * dt
+        if not (math.isnan(net_z) or math.isnan(flight)):
+            break
+        s = s1
     return Shot(net_z, landing, flight)
 
 
@@ -240,22 +249,6 @@ def _ballistic(
     s = 1.0 / vx_max if capped else math.sqrt(s2)
     big_t = b * s
     return np.array([1.0 / s, (aim[1] - y0) / big_t, (r - z0 + 0.5 * g * big_t**2) / big_t]), capped
-
-
-def first_normal(
-    pos: FloatArray,
-    v_in: FloatArray,
-    w_in: FloatArray,
-    virtual_aim: FloatArray,
-    model: RacketModel | None = None,
-    cfg: PhysicsConfig = DEFAULT,
-) -> FloatArray:
-    """A first blade normal, without flying the ball: the mirror law for the drag-free velocity toward
-    a virtual aim (x, y, net height [m]), e.g. the target shifted by a previous solve's correction."""
-    m = model or RacketModel()
-    v_out, _ = _ballistic(np.asarray(pos, dtype=np.float64), virtual_aim[:2], float(virtual_aim[2]),
-                          m.max_out_speed_mps, GRAVITY_MPS2)  # fmt: skip
-    return racket_for(v_in, w_in, v_out, m, cfg)[0]
 
 
 class RacketState(NamedTuple):

@@ -27,7 +27,7 @@ def _acc1(vx: float, vy: float, vz: float, wx: float, wy: float, wz: float, c: t
     )
 
 
-def _rk4_one(s: list[float], dt: float, c: tuple, kw: float) -> list[float]:
+def rk4_one(s: list[float], dt: float, c: tuple, kw: float) -> list[float]:
     """`rk4_step` for one ball in plain floats (the batch-of-one fast path; same equations)."""
     px, py, pz, vx, vy, vz, wx, wy, wz = s
     h = 0.5 * dt
@@ -66,14 +66,14 @@ def step_one(
     r = cfg.ball_radius_m
     c = _c or (cfg.k_drag, cfg.k_viscous, cfg.k_magnus, cfg.gravity_mps2)
     kw = cfg.k_spin_decay
-    s1 = _rk4_one(s, dt, c, kw)
+    s1 = rk4_one(s, dt, c, kw)
     if not (bounce_on_table and s[2] >= r and s1[2] < r and s[5] < 0):
         return s1, None, []
     lo, hi, zlo, zhi = 0.0, dt, s[2] - r, s1[2] - r
     st, tau = s1, dt
     for _ in range(3):  # regula falsi on the re-integrated height
         tau = min(max(lo + (hi - lo) * zlo / (zlo - zhi), lo), hi)
-        st = _rk4_one(s, tau, c, kw)
+        st = rk4_one(s, tau, c, kw)
         if st[2] - r >= 0:
             lo, zlo = tau, st[2] - r
         else:
@@ -81,7 +81,7 @@ def step_one(
     if not (abs(st[0]) <= HALF_LENGTH_M and abs(st[1]) <= HALF_WIDTH_M):
         return s1, None, []
     after = [*st[0:3], *_bounce_one(st[3:9], cfg)]
-    return _rk4_one(after, dt - tau, c, kw), tau, [*st, *after[3:9]]
+    return rk4_one(after, dt - tau, c, kw), tau, [*st, *after[3:9]]
 
 
 def _bounce_one(vw: list[float], cfg: PhysicsConfig) -> list[float]:

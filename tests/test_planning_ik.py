@@ -80,3 +80,34 @@ def test_ik_config_validates() -> None:
     """A velocity fraction above 1 is a configuration error naming the field."""
     with pytest.raises(ConfigError, match="velocity_fraction"):
         IKConfig(velocity_fraction=1.5)
+
+
+def test_qp_step_equals_osqp_with_and_without_active_constraints() -> None:
+    """The QP step (unconstrained minimiser when it is feasible, else OSQP) gives OSQP's own solution,
+    both when the bounds are loose and when they bind; and OSQP is called only in the second case."""
+    import osqp
+    from scipy import sparse
+
+    from planning.ik import _QP
+
+    rng = np.random.default_rng(4)
+    n, m = 6, 9
+    for bound in (1e4, 0.05):  # loose: no constraint active; tight: the box binds
+        qp = _QP(n, m)
+        for _ in range(20):
+            g = rng.normal(size=(n, n))
+            p = g @ g.T + 0.1 * np.eye(n)
+            q = rng.normal(size=n)
+            a = np.vstack([np.eye(n), rng.normal(size=(m - n, n))])
+            lo, hi = -bound * np.ones(m), bound * np.ones(m)
+            got = qp.solve(p, q, a, lo, hi)
+            ref = osqp.OSQP()
+            ref.setup(sparse.csc_matrix(np.triu(p)), q, sparse.csc_matrix(a), lo, hi, verbose=False,
+                      eps_abs=1e-9, eps_rel=1e-9, max_iter=20000, polishing=True)  # fmt: skip
+            want = ref.solve(raise_error=True).x
+            assert got is not None
+            np.testing.assert_allclose(got, want, atol=2e-4)
+        if bound > 1:
+            assert qp.osqp_solves == 0 and qp.shortcuts == 20
+        else:
+            assert qp.osqp_solves > 0
