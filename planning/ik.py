@@ -76,12 +76,12 @@ class IKConfig:
     position_tolerance_m: float = 5e-4
     normal_tolerance_rad: float = 2e-3
     max_iterations: int = 15
-    step_rad: float = 0.4
+    step_rad: float = 0.7
     joint_margin_rad: float = 0.02
     clearance_m: float = 0.01
     posture_weight: float = 1e-2
     posture_step_rad: float = 0.05
-    posture_iterations: int = 6
+    posture_iterations: int = 3
     damping: float = 1e-6
     normal_weight: float = 0.2
     velocity_fraction: float = 0.95
@@ -190,6 +190,7 @@ class RacketIK:
         self._time_weight = np.diag(w * w)
         self._radii = np.array([r for _, r in self._links] + [RIM_RADIUS] * len(self._rim))
         self._a = np.vstack([self._eye, np.zeros((k, n))])  # constraint matrix [I; J_z], rows reused
+        self._eye5e9, self._inf_k = 1e-9 * np.eye(5), np.full(k, np.inf)
 
     def racket_pose(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Racket-centre position [m] and rotation (columns: blade axes, normal) at `q`."""
@@ -252,6 +253,7 @@ class RacketIK:
         ref = s.q_ready if q_ref is None else np.asarray(q_ref, dtype=np.float64)
         lo_q, hi_q = s.q_min + c.joint_margin_rad, s.q_max - c.joint_margin_rad
         ep_norm, theta = math.inf, math.inf
+        history: list[float] = []
         it = 0
         for it in range(1, c.max_iterations + 1):
             p, rot, jac, pts, jz, low_z = self._kinematics(q)
@@ -259,11 +261,17 @@ class RacketIK:
             z = rot[:, 2]
             axis = np.array([z[1] * n_star[2] - z[2] * n_star[1], z[2] * n_star[0] - z[0] * n_star[2],
                              z[0] * n_star[1] - z[1] * n_star[0]])  # fmt: skip
-            sin_t = float(np.linalg.norm(axis))
+            sin_t = math.sqrt(float(axis @ axis))
             theta = math.atan2(sin_t, float(z @ n_star))
-            ep_norm = float(np.linalg.norm(ep))
+            ep_norm = math.sqrt(float(ep @ ep))
             if ep_norm < tol_p and theta < tol_n:
                 break
+            # past the posture steps a Gauss-Newton step at least halves the error in two; when it
+            # does not, the linearised constraints keep the pose out of reach (the steps oscillate)
+            err = ep_norm / tol_p + theta / tol_n
+            if it > c.posture_iterations + 2 and err > 0.5 * history[-2]:
+                break
+            history.append(err)
             en = axis * (theta / sin_t) if sin_t > 1e-12 else np.zeros(3)
             jv = jac[:3]
             jn = jac[3:] - np.outer(z, z @ jac[3:])
@@ -272,7 +280,7 @@ class RacketIK:
             if it <= c.posture_iterations:  # then converge on the pose alone
                 jt = np.vstack([jv, rot[:, :2].T @ jac[3:]])
                 g = ref - q
-                d_post = g - jt.T @ np.linalg.solve(jt @ jt.T + 1e-9 * np.eye(5), jt @ g)
+                d_post = g - jt.T @ np.linalg.solve(jt @ jt.T + self._eye5e9, jt @ g)
                 d_post *= min(1.0, c.posture_step_rad / max(float(np.max(np.abs(d_post))), 1e-12))
                 mu = c.posture_weight
             # Sugihara's (2011) Levenberg-Marquardt damping: the squared error plus a floor
@@ -283,11 +291,11 @@ class RacketIK:
             a[s.nq :] = jz
             low = np.where(jz.any(axis=1), low_z - pts[:, 2], -np.inf)
             lo = np.concatenate([np.maximum(lo_q - q, -c.step_rad), low])
-            hi = np.concatenate([np.minimum(hi_q - q, c.step_rad), np.full(self._k, np.inf)])
+            hi = np.concatenate([np.minimum(hi_q - q, c.step_rad), self._inf_k])
             dq = self._pose_qp.solve(2 * hess, 2 * grad, a, lo, np.maximum(hi, lo))
             if dq is None:
                 break
-            q = np.clip(q + dq, lo_q, hi_q)
+            q = np.minimum(np.maximum(q + dq, lo_q), hi_q)
         reached = ep_norm < tol_p and theta < tol_n
         if reached:  # the loop stopped at the kinematics of this q: every point keeps its height
             reached = bool(np.all(pts[:, 2] >= low_z - c.clearance_m - 1e-9))

@@ -1,11 +1,16 @@
 """`ttbot` commands of the planning family: `ttbot bench plan`.
 
 The benchmark: balls from `sim.launcher.launch(distribution, n, seed)` fly alone in the MuJoCo
-world (`sim.flight.fly`); their positions, with Gaussian noise (`--obs-noise-m`), are fed at 200 Hz
-to the prediction's filter (`prediction.estimator.BallEstimator`) until `--lead-s` before the ball
-reaches the hitting plane after its bounce; the filter's estimate and covariance, rolled forward by
-the flight and bounce model (`prediction.physics.rollout`), make the `BallPrediction` the planner
-sees, as the predictor's "physics" mode gives it. `HitPlanner.plan` then plans from the ready pose.
+world (`sim.flight.fly`); their positions, with Gaussian noise (`--obs-noise-m`), are fed at the
+rig's trigger rate to the prediction's filter (`prediction.estimator.BallEstimator`) while the
+ball is in view of both cameras of the rig's first pair (`--rig`, default the bundled one) and
+the filter's estimate and covariance, rolled forward by the flight and bounce model
+(`prediction.physics.rollout`), make the `BallPrediction` the planner sees, as the predictor's
+"physics" mode gives it. The first plan is made where the closed loop makes it: at the first
+prediction the predictor publishes (its `init_points`-th observation in view) plus the perception
+latency (`sim.trial.LatencyModel`, 10 ms); `--lead-s` plans that long before the ball reaches the
+hitting plane (`--hit-plane-x`) instead. `HitPlanner.plan` then plans from the ready pose.
+`lead_s_median` is the median time from that first plan to its planned contact.
 
 Figures: plan wall time (p50, p99) [ms], and the process CPU time of the same calls (the machine may
 be shared: CPU time leaves out the waits for other processes); `reachable_rate`, balls the hitting
@@ -14,7 +19,8 @@ ball at the planned hit time meets the planned racket (normal, velocity) under t
 model, flies under the physics model to the table, and `aim_error_m_median` is the distance of that
 landing to the target; `contact_offset_m_median`, the distance of the true ball from the planned
 contact point; `replan_ms_p50`, a second plan 5 ms later from the first plan's commanded state;
-`late_aim_error_m_median`, the aim of a re-plan from observations up to 0.1 s before contact (after
+`late_aim_error_m_median`, the aim of a re-plan from observations up to 0.1 s before contact or the
+ball leaving the view (after
 the bounce, from the commanded state: what re-planning at 200 Hz reaches before it commits); and
 `safety_layer_rejections`, plans `robots.safety.SafetyLayer.check` rejected (each plan is checked
 again by the safety layer itself, timed apart as `safety_check_ms_p50`).
@@ -39,7 +45,11 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
     p.add_argument("--robot", default="kr6", help="robot name (default kr6)")
     p.add_argument("--distribution", default="amateur", help="launcher distribution (default amateur)")
     p.add_argument("--target", default="0.9,0.0", help="landing target X,Y on the opponent's half [m]")
-    p.add_argument("--lead-s", type=float, default=0.25, help="plan this long before the hitting plane [s]")
+    p.add_argument(
+        "--lead-s", type=float, default=None,
+        help="plan this long before the hitting plane [s] (default: at the loop's first prediction)",
+    )  # fmt: skip
+    p.add_argument("--rig", default=None, help="camera rig YAML whose view gives the observations")
     p.add_argument("--hit-plane-x", type=float, default=-1.6, help="the hitting plane's x [m] (default -1.6)")
     p.add_argument(
         "--obs-noise-m", type=float, default=0.003, help="observation noise std [m] (default 0.003)"
@@ -65,26 +75,58 @@ def _interp(times: np.ndarray, values: np.ndarray, t: float) -> np.ndarray:
     return np.array([np.interp(t, times, values[:, k]) for k in range(values.shape[1])])
 
 
-def _prediction(flight: Any, t_pred: float, noise: float, rng: np.random.Generator) -> Any:
-    """The filter's prediction at `t_pred` [s] from noisy 200 Hz observations of `flight`."""
-    from prediction.estimator import BallEstimator
-    from prediction.physics import rollout
-    from prediction.types import BallPrediction, BallState
+def _visible_from(flight: Any, rig: Any, dt: float) -> tuple[float, float]:
+    """First and last frame time [s] at which both cameras of the rig's first pair see the ball."""
+    cams = {c.name: c for c in rig.cameras}
+    a, b = (cams[n] for n in rig.pairs[0])
+    t = np.arange(0.0, float(flight.times[-1]) + 1e-9, dt)
+    pos = np.array([_interp(flight.times, flight.pos, float(s)) for s in t])
+    seen = a.in_view(a.project(pos)) & b.in_view(b.project(pos)) & (a.to_camera(pos)[:, 2] > 0)
+    seen &= b.to_camera(pos)[:, 2] > 0
+    if not seen.any():
+        return math.inf, math.inf
+    first = int(np.argmax(seen))
+    gone = np.flatnonzero(~seen[first:])
+    last = first + int(gone[0]) - 1 if gone.size else seen.size - 1
+    return float(t[first]), float(t[last])
 
-    est = BallEstimator()
-    cov = np.eye(3) * noise**2
-    for t in np.arange(0.0, t_pred + 1e-9, 0.005):
-        est.update(float(t), _interp(flight.times, flight.pos, float(t)) + rng.normal(0.0, noise, 3), cov)
-    e = est.estimate()
-    if e is None:
-        return None
-    r = rollout(e.pos, e.vel, e.spin, duration_s=0.8)
-    return BallPrediction(
-        t=e.t, seq=0, state=BallState(t=e.t, pos=e.pos, vel=e.vel, spin=e.spin), cov=e.cov,
-        times=e.t + r.times, samples=r.pos[0], sample_vel=r.vel[0], bounce_t=e.t + float(r.bounce_t[0]),
-        bounce_pos=r.bounce_pos[0], crossing_t=math.nan, crossing_pos=np.full(3, np.nan), model="physics",
-        version="physics-1",
-    )  # fmt: skip
+
+class _Observer:
+    """The predictor's "physics" mode on one flight: noisy observations of `flight` every `dt` [s]
+    while it is in view (`t_from` to `t_until` [s]) fed to the filter; `predict(t)` feeds those up to
+    `t` and returns the `BallPrediction` the predictor would publish then (None before a track)."""
+
+    def __init__(
+        self, flight: Any, noise: float, rng: np.random.Generator, t_from: float, t_until: float, dt: float
+    ) -> None:
+        from prediction.estimator import BallEstimator
+
+        self.flight, self.noise, self.rng = flight, noise, rng
+        self.t_until, self.dt = t_until, dt
+        self.est = BallEstimator()
+        self.next_t = t_from
+
+    def predict(self, t: float) -> Any:
+        from prediction.physics import rollout
+        from prediction.types import BallPrediction, BallState
+
+        cov = np.eye(3) * self.noise**2
+        fed = False
+        while self.next_t <= min(t, self.t_until) + 1e-9:
+            xyz = _interp(self.flight.times, self.flight.pos, self.next_t)
+            self.est.update(self.next_t, xyz + self.rng.normal(0.0, self.noise, 3), cov)
+            self.next_t += self.dt
+            fed = True
+        e = self.est.estimate()
+        if e is None or not fed:
+            return None
+        r = rollout(e.pos, e.vel, e.spin, duration_s=0.8)
+        return BallPrediction(
+            t=e.t, seq=0, state=BallState(t=e.t, pos=e.pos, vel=e.vel, spin=e.spin), cov=e.cov,
+            times=e.t + r.times, samples=r.pos[0], sample_vel=r.vel[0],
+            bounce_t=e.t + float(r.bounce_t[0]), bounce_pos=r.bounce_pos[0], crossing_t=math.nan,
+            crossing_pos=np.full(3, np.nan), model="physics", version="physics-1",
+        )  # fmt: skip
 
 
 def _aim(
@@ -108,14 +150,17 @@ def _pct(values: list[float], q: float) -> float | None:
 
 def _bench_plan(args: argparse.Namespace) -> int:
     import robots
+    from perception.rig import load_rig
     from planning.hit_point import candidates
     from planning.planner import HitPlanner
     from planning.racket import impact
+    from prediction.estimator import EstimatorConfig
     from prediction.physics import fly_until_table
     from robots.safety import SafetyLayer
     from robots.trajectory import JointState
     from sim.flight import fly
     from sim.launcher import launch
+    from sim.trial import LatencyModel
     from ttbot.errors import InputError, SafetyViolation
 
     if args.n < 1:
@@ -127,6 +172,10 @@ def _bench_plan(args: argparse.Namespace) -> int:
     setup_s = time.perf_counter() - tic
     rng = np.random.default_rng(args.seed)
     balls = launch(args.distribution, args.n, args.seed)
+    rig = load_rig(args.rig)
+    frame_dt, latency = 1.0 / rig.trigger_hz, LatencyModel().perception_s
+    init_points = EstimatorConfig().init_points
+    leads: list[float] = []
     plan_ms: list[float] = []
     plan_cpu_ms: list[float] = []
     replan_ms: list[float] = []
@@ -137,8 +186,9 @@ def _bench_plan(args: argparse.Namespace) -> int:
     safety = SafetyLayer(spec)
     safety_ms: list[float] = []
     rejected: list[str] = []
-    late_err: list[float] = []
-    late_off: list[float] = []
+    first_err: list[float] = []
+    first_off: list[float] = []
+    replan_reasons: dict[str, int] = {}
     n_tried: list[int] = []
     n_reach = n_feasible = 0
     for ball in balls:
@@ -146,63 +196,74 @@ def _bench_plan(args: argparse.Namespace) -> int:
         tb = flight.first_bounce_t
         after = np.flatnonzero((flight.times > tb) & (flight.pos[:, 0] <= args.hit_plane_x))
         t_cross = float(flight.times[after[0]]) if len(after) else float(flight.times[-1])
-        t_pred = max(0.05, t_cross - args.lead_s)
-        pred = _prediction(flight, t_pred, args.obs_noise_m, rng)
-        if pred is None:
-            reasons["no estimate"] = reasons.get("no estimate", 0) + 1
+        seen_from, seen_until = _visible_from(flight, rig, frame_dt)
+        if not math.isfinite(seen_from):
+            reasons["never in view"] = reasons.get("never in view", 0) + 1
             continue
-        state = JointState(t=pred.t, names=spec.joint_names, q=spec.q_ready, dq=np.zeros(spec.nq))
+        t_first = seen_from + (init_points - 1) * frame_dt  # the predictor's first prediction
+        if args.lead_s is not None:
+            t_first = max(t_first, t_cross - args.lead_s)
+        obs = _Observer(flight, args.obs_noise_m, rng, seen_from, seen_until, frame_dt)
         planner.reset()
-        reachable = bool(
-            candidates(pred, pred.t, spec.q_ready, spec.dq_max, planner.region, planner.config.hit)[0]
-        )
-        tic, cpu = time.perf_counter(), time.process_time()
-        res = planner.plan(pred, state, target)
-        plan_ms.append(1e3 * (time.perf_counter() - tic))
-        plan_cpu_ms.append(1e3 * (time.process_time() - cpu))
-        for k, v in res.diagnostics.timings_ms.items():
-            stages.setdefault(k, []).append(v)
-        n_tried.append(len(res.diagnostics.tried) + (1 if res.ok else 0))
-        n_reach += reachable
-        if not res.ok:
-            key = res.diagnostics.reason
-            if args.verbose:
-                print(key, res.diagnostics.tried)
-            reasons[key] = reasons.get(key, 0) + 1
+        running: Any = None
+        first: Any = None
+        for t in np.arange(t_first, seen_until + 1e-9, frame_dt):
+            pred = obs.predict(float(t))
+            if pred is None:
+                continue
+            t_plan = pred.t + latency  # the prediction arrives the perception latency after its frame
+            if running is not None and t_plan >= running.diagnostics.hit_t:
+                break
+            if running is None:
+                q, dq, ddq = spec.q_ready, np.zeros(spec.nq), np.zeros(spec.nq)
+            else:
+                q, dq, ddq = running.trajectory.sample(t_plan)
+            state = JointState(t=t_plan, names=spec.joint_names, q=q, dq=dq, ddq=ddq)
+            if first is None:
+                n_reach += bool(
+                    candidates(pred, t_plan, spec.q_ready, spec.dq_max, planner.region, planner.config.hit)[0]
+                )
+            tic, cpu = time.perf_counter(), time.process_time()
+            res = planner.plan(pred, state, target)
+            ms, cpu_ms = 1e3 * (time.perf_counter() - tic), 1e3 * (time.process_time() - cpu)
+            if first is None:  # the first plan, from the ready pose
+                first = res
+                plan_ms.append(ms)
+                plan_cpu_ms.append(cpu_ms)
+                for k, v in res.diagnostics.timings_ms.items():
+                    stages.setdefault(k, []).append(v)
+                n_tried.append(len(res.diagnostics.tried) + (1 if res.ok else 0))
+                if not res.ok:
+                    key = res.diagnostics.reason
+                    if args.verbose:
+                        print(key, res.diagnostics.tried)
+                    reasons[key] = reasons.get(key, 0) + 1
+                    break
+                n_feasible += 1
+                leads.append(res.diagnostics.hit_t - t_plan)
+            else:
+                replan_ms.append(ms)
+                replan_reasons[res.diagnostics.reason] = replan_reasons.get(res.diagnostics.reason, 0) + 1
+            if res.ok:
+                running = res
+        if running is None:
             continue
-        n_feasible += reachable
-        tic = time.perf_counter()
-        try:
-            safety.check(res.trajectory, state)  # type: ignore[arg-type]
-        except SafetyViolation as exc:
-            rejected.append(exc.reason)
-        safety_ms.append(1e3 * (time.perf_counter() - tic))
-        err, off = _aim(flight, res.diagnostics, target, impact, fly_until_table, planner.config.racket)
-        if err is not None:
-            aim_err.append(err)
-        offsets.append(off)
-        # a re-plan 5 ms later from the commanded state (the 200 Hz loop's warm case)
-        pred2 = _prediction(flight, pred.t + 0.005, args.obs_noise_m, rng)
-        if pred2 is not None:
-            q, dq, ddq = res.trajectory.sample(pred2.t)  # type: ignore[union-attr]
-            st2 = JointState(t=pred2.t, names=spec.joint_names, q=q, dq=dq, ddq=ddq)
+        for plan in (first, running):  # the first plan and the one executed, checked by the layer
             tic = time.perf_counter()
-            res = planner.plan(pred2, st2, target)
-            replan_ms.append(1e3 * (time.perf_counter() - tic))
-        # and a late re-plan, from observations up to 0.1 s before contact (after the bounce)
-        t_late = res.diagnostics.hit_t - 0.1
-        if res.ok and t_late > pred.t + 0.01:
-            pred3 = _prediction(flight, t_late, args.obs_noise_m, rng)
-            if pred3 is not None:
-                q, dq, ddq = res.trajectory.sample(pred3.t)  # type: ignore[union-attr]
-                st3 = JointState(t=pred3.t, names=spec.joint_names, q=q, dq=dq, ddq=ddq)
-                late = planner.plan(pred3, st3, target)
-                if late.ok:
-                    err, off = _aim(
-                        flight, late.diagnostics, target, impact, fly_until_table, planner.config.racket
-                    )
-                    late_err.append(err if err is not None else math.inf)
-                    late_off.append(off)
+            try:
+                safety.check(plan.trajectory, JointState(
+                    t=plan.trajectory.t0, names=spec.joint_names, q=plan.trajectory.q[0],
+                    dq=plan.trajectory.dq[0], ddq=plan.trajectory.ddq[0],
+                ))  # fmt: skip
+            except SafetyViolation as exc:
+                rejected.append(exc.reason)
+            safety_ms.append(1e3 * (time.perf_counter() - tic))
+        err, off = _aim(flight, running.diagnostics, target, impact, fly_until_table, planner.config.racket)
+        aim_err.append(err if err is not None else math.inf)
+        offsets.append(off)
+        err, off = _aim(flight, first.diagnostics, target, impact, fly_until_table, planner.config.racket)
+        first_err.append(err if err is not None else math.inf)
+        first_off.append(off)
     out: dict[str, Any] = {
         "robot": spec.name,
         "n": args.n,
@@ -215,14 +276,16 @@ def _bench_plan(args: argparse.Namespace) -> int:
         "plan_cpu_ms_p99": _pct(plan_cpu_ms, 99),
         "replan_ms_p50": _pct(replan_ms, 50),
         "replan_ms_p99": _pct(replan_ms, 99),
+        "lead_s": "first prediction" if args.lead_s is None else args.lead_s,
+        "lead_s_median": _pct(leads, 50),
         "reachable_rate": n_reach / len(balls),
         "feasible_rate": (n_feasible / n_reach) if n_reach else None,
         "aim_error_m_median": _pct(aim_err, 50),
         "aim_error_m_p90": _pct(aim_err, 90),
         "contact_offset_m_median": _pct(offsets, 50),
-        "late_replans": len(late_err),
-        "late_aim_error_m_median": _pct(late_err, 50),
-        "late_contact_offset_m_median": _pct(late_off, 50),
+        "first_plan_aim_error_m_median": _pct(first_err, 50),
+        "first_plan_contact_offset_m_median": _pct(first_off, 50),
+        "replans": replan_reasons,
         "safety_layer_rejections": len(rejected),
         "safety_check_ms_p50": _pct(safety_ms, 50),
         "stage_ms_mean": {k: float(np.mean(v)) for k, v in stages.items()},
