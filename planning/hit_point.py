@@ -173,8 +173,9 @@ def candidates(
         + c.weight_uncertainty * terms["uncertainty"]
     )
     out: list[HitCandidate] = []
-    for k in np.argsort(-score):
-        if any(abs(t[k] - h.t) < c.spacing_s for h in out):
+    times = t.tolist()
+    for k in np.argsort(-score).tolist():
+        if any(abs(times[k] - h.t) < c.spacing_s for h in out):
             continue
         out.append(
             HitCandidate(

@@ -146,29 +146,52 @@ def _grid(duration: float, dt: float) -> FloatArray:
     return np.linspace(0.0, duration, k + 1)
 
 
-def _sample(traj: object, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """(q, dq, ddq) of a Ruckig trajectory at `times` [s], (K, n) each.
+def _sample(trajs: list[object], grids: list[FloatArray]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(q, dq, ddq) of Ruckig trajectories, each at its own times [s] from its start, stacked in order:
+    (sum of the grids' sizes, n) each.
 
     Each joint's profile is seven phases of constant jerk j_i from the states (p_i, v_i, a_i) at their
     starts: p = p_i + v_i d + a_i d^2 / 2 + j_i d^3 / 6 (d the time into the phase), evaluated for all
-    times at once; after the last phase the joint keeps its final state's motion. A profile with a
-    braking pre-phase (a start beyond the limits) is sampled by Ruckig's `at_time` instead."""
-    profiles = traj.profiles  # type: ignore[attr-defined]
-    if len(profiles) != 1 or any(pr.brake.duration > 0 for pr in profiles[0]):
-        at = traj.at_time  # type: ignore[attr-defined]
-        s = np.array([at(t) for t in times.tolist()])  # (K, 3, n)
-        return s[:, 0], s[:, 1], s[:, 2]
-    prs = profiles[0]
-    starts = np.concatenate(
-        [np.zeros((len(prs), 1)), np.cumsum([pr.t for pr in prs], axis=1)], axis=1
-    )  # (n, 8)
-    jerk = np.concatenate([np.array([pr.j for pr in prs]), np.zeros((len(prs), 1))], axis=1)
-    acc, vel, pos = (np.array([getattr(pr, f) for pr in prs]) for f in ("a", "v", "p"))
-    i = np.clip((times[:, None, None] >= starts[None, :, :]).sum(axis=2) - 1, 0, 7)  # (K, n)
-    cols = np.arange(len(prs))[None, :]
-    d = times[:, None] - starts[cols, i]
-    j, a, v, p = jerk[cols, i], acc[cols, i], vel[cols, i], pos[cols, i]
-    return p + d * (v + d * (a / 2 + d * j / 6)), v + d * (a + d * j / 2), a + d * j
+    times of all trajectories at once; after the last phase a joint keeps its final state's motion.
+    A profile with a braking pre-phase (a start beyond the limits) is sampled by Ruckig's `at_time`."""
+    blocks: list[tuple[FloatArray, ...]] = []  # per trajectory: starts, jerk, acc, vel, pos, (n, 8) each
+    for traj in trajs:
+        profiles = traj.profiles  # type: ignore[attr-defined]
+        if len(profiles) != 1 or any(pr.brake.duration > 0 for pr in profiles[0]):
+            out = [_sample_at_time(tr, g) for tr, g in zip(trajs, grids, strict=True)]
+            return tuple(np.concatenate([o[k] for o in out]) for k in range(3))  # type: ignore[return-value]
+        prs = profiles[0]
+        zeros = np.zeros((len(prs), 1))
+        starts = np.concatenate([zeros, np.cumsum([pr.t for pr in prs], axis=1)], axis=1)
+        jerk = np.concatenate([np.array([pr.j for pr in prs]), zeros], axis=1)
+        blocks.append((starts, jerk, *(np.array([getattr(pr, f) for pr in prs]) for f in ("a", "v", "p"))))
+    starts, jerk, acc, vel, pos = (np.concatenate([blk[k] for blk in blocks]) for k in range(5))  # (R, 8)
+    n = len(blocks[0][0])
+    # the phase of each time in its joint's profile: one search over all rows' start times laid end to
+    # end, row r shifted by r times a span longer than any profile and time
+    span = float(starts[:, -1].max()) + max(float(np.abs(g).max()) for g in grids) + 1.0
+    rows = np.concatenate([np.repeat(np.arange(k * n, (k + 1) * n), g.size) for k, g in enumerate(grids)])
+    t = np.concatenate([np.tile(g, n) for g in grids])  # row-major: each row's times together
+    flat = np.searchsorted((starts + span * np.arange(len(starts))[:, None]).ravel(), t + span * rows,
+                           side="right")  # fmt: skip
+    i = np.clip(flat - 1 - 8 * rows, 0, 7)
+    d = t - starts[rows, i]
+    j, a, v, p = jerk[rows, i], acc[rows, i], vel[rows, i], pos[rows, i]
+    q, dq, ddq = p + d * (v + d * (a / 2 + d * j / 6)), v + d * (a + d * j / 2), a + d * j
+    # back to (time, joint) per trajectory, stacked
+    out: list[list[FloatArray]] = []
+    k0 = 0
+    for g in grids:
+        m = g.size * n
+        out.append([x[k0 : k0 + m].reshape(n, g.size).T for x in (q, dq, ddq)])
+        k0 += m
+    return tuple(np.concatenate([o[k] for o in out]) for k in range(3))  # type: ignore[return-value]
+
+
+def _sample_at_time(traj: object, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    at = traj.at_time  # type: ignore[attr-defined]
+    s = np.array([at(t) for t in times.tolist()])  # (K, 3, n)
+    return s[:, 0], s[:, 1], s[:, 2]
 
 
 @dataclass(frozen=True)
@@ -196,10 +219,9 @@ class Swing:
 
     def trajectory(self, names: tuple[str, ...], dt: float = 0.002) -> JointTrajectory:
         """Sample every phase on a grid of `dt` [s] holding the hit instant and the phase joints."""
+        trajs: list[object] = []
+        grids: list[FloatArray] = []
         times: list[FloatArray] = []
-        qs: list[FloatArray] = []
-        dqs: list[FloatArray] = []
-        ddqs: list[FloatArray] = []
         offset = 0.0
         for k, tr in enumerate((self.approach, self.follow, self.back)):
             if tr is None or (k > 0 and tr.duration <= 0.0):  # type: ignore[attr-defined]
@@ -207,20 +229,12 @@ class Swing:
             grid = _grid(float(tr.duration), dt)  # type: ignore[attr-defined]
             if times:
                 grid = grid[1:]  # the join is the previous phase's last sample
-            q, dq, ddq = _sample(tr, grid)
+            trajs.append(tr)
+            grids.append(grid)
             times.append(offset + grid)
-            qs.append(q)
-            dqs.append(dq)
-            ddqs.append(ddq)
             offset += float(tr.duration)  # type: ignore[attr-defined]
-        return JointTrajectory(
-            t0=self.t0,
-            names=names,
-            times=np.concatenate(times),
-            q=np.concatenate(qs),
-            dq=np.concatenate(dqs),
-            ddq=np.concatenate(ddqs),
-        )
+        q, dq, ddq = _sample(trajs, grids)
+        return JointTrajectory(t0=self.t0, names=names, times=np.concatenate(times), q=q, dq=dq, ddq=ddq)
 
 
 def swing(

@@ -40,7 +40,8 @@ from planning.motion import TooSlow, fastest_s, hit_acceleration, swing
 from planning.racket import RacketModel, RacketState, aim
 from planning.region import HittingRegion, hitting_region
 from planning.result import PlanDiagnostics, PlanResult
-from prediction.physics import DEFAULT, PhysicsConfig, bounce
+from prediction.physics import DEFAULT, PhysicsConfig
+from prediction.single import bounce_one
 from prediction.table import NET_HEIGHT_M
 from prediction.types import BallPrediction
 from robots.safety import SafetyLayer
@@ -63,8 +64,8 @@ def spin_at(prediction: BallPrediction, t: float, cfg: PhysicsConfig = DEFAULT) 
         w = w * math.exp(-cfg.k_spin_decay * (bt - s.t))
         before = np.flatnonzero(prediction.times < bt)
         v = prediction.sample_vel[before[-1]] if before.size else s.vel
-        _, w2 = bounce(np.array([v]), np.array([w]), cfg)
-        return w2[0] * math.exp(-cfg.k_spin_decay * (t - bt))
+        w2 = np.array(bounce_one([*np.asarray(v).tolist(), *w.tolist()], cfg)[3:])
+        return w2 * math.exp(-cfg.k_spin_decay * (t - bt))
     return w * math.exp(-cfg.k_spin_decay * max(t - s.t, 0.0))
 
 

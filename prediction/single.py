@@ -80,11 +80,11 @@ def step_one(
             hi, zhi = tau, st[2] - r
     if not (abs(st[0]) <= HALF_LENGTH_M and abs(st[1]) <= HALF_WIDTH_M):
         return s1, None, []
-    after = [*st[0:3], *_bounce_one(st[3:9], cfg)]
+    after = [*st[0:3], *bounce_one(st[3:9], cfg)]
     return rk4_one(after, dt - tau, c, kw), tau, [*st, *after[3:9]]
 
 
-def _bounce_one(vw: list[float], cfg: PhysicsConfig) -> list[float]:
+def bounce_one(vw: list[float], cfg: PhysicsConfig) -> list[float]:
     """`bounce` for one ball in plain floats: [v (3), w (3)] before -> after."""
     vx, vy, vz, wx, wy, wz = vw
     r = cfg.ball_radius_m

@@ -99,10 +99,13 @@ def test_vectorised_sampling_equals_ruckig() -> None:
         dq0 = rng.uniform(-0.3, 0.3, N) * SPEC.dq_max
         q_hit, dq_hit = _hit_state(rng)
         sw = swing(SPEC, 0.0, q0, dq0, np.zeros(N), q_hit, dq_hit, 0.6)
-        for tr in (sw.approach, sw.follow, sw.back):
-            t = np.linspace(0.0, tr.duration, 97)  # type: ignore[attr-defined]
-            q, dq, ddq = _sample(tr, t)
-            ref = np.array([tr.at_time(float(s)) for s in t])  # type: ignore[attr-defined]
-            assert np.allclose(q, ref[:, 0], atol=1e-9)
-            assert np.allclose(dq, ref[:, 1], atol=1e-9)
-            assert np.allclose(ddq, ref[:, 2], atol=1e-7)
+        trajs = [sw.approach, sw.follow, sw.back]
+        grids = [np.linspace(0.0, float(tr.duration), 97 + k) for k, tr in enumerate(trajs)]  # type: ignore[attr-defined]
+        q, dq, ddq = _sample(trajs, grids)
+        ref = np.concatenate(
+            [[tr.at_time(float(s)) for s in g] for tr, g in zip(trajs, grids, strict=True)]  # type: ignore[attr-defined]
+        )
+        assert q.shape == (sum(g.size for g in grids), N)
+        assert np.allclose(q, ref[:, 0], atol=1e-9)
+        assert np.allclose(dq, ref[:, 1], atol=1e-9)
+        assert np.allclose(ddq, ref[:, 2], atol=1e-7)
