@@ -158,8 +158,8 @@ def _sample(trajs: list[object], grids: list[FloatArray]) -> tuple[FloatArray, F
     for traj in trajs:
         profiles = traj.profiles  # type: ignore[attr-defined]
         if len(profiles) != 1 or any(pr.brake.duration > 0 for pr in profiles[0]):
-            out = [_sample_at_time(tr, g) for tr, g in zip(trajs, grids, strict=True)]
-            return tuple(np.concatenate([o[k] for o in out]) for k in range(3))  # type: ignore[return-value]
+            each = [_sample_at_time(tr, g) for tr, g in zip(trajs, grids, strict=True)]
+            return tuple(np.concatenate([o[k] for o in each]) for k in range(3))  # type: ignore[return-value]
         prs = profiles[0]
         zeros = np.zeros((len(prs), 1))
         starts = np.concatenate([zeros, np.cumsum([pr.t for pr in prs], axis=1)], axis=1)
