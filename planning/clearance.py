@@ -89,9 +89,12 @@ class BatchKinematics:
             if prismatic:
                 r = r_par @ r_pl
                 p = p + (r @ axis) * q[:, None]
-            else:
-                local = r_pl + np.sin(q)[:, None, None] * rk + (1 - np.cos(q))[:, None, None] * rkk
-                r = local if parent == 0 else r_par @ local
+            elif parent == 0:
+                r = r_pl + np.sin(q)[:, None, None] * rk + (1 - np.cos(q))[:, None, None] * rkk
+            else:  # R_par (R_pl + s R_pl K + (1 - c) R_pl K^2): three (3T x 3) @ (3 x 3) products
+                flat = r_par.reshape(-1, 3)
+                m, mk, mkk = ((flat @ x).reshape(t, 3, 3) for x in (r_pl, rk, rkk))
+                r = m + np.sin(q)[:, None, None] * mk + (1 - np.cos(q))[:, None, None] * mkk
             rots.append(r)
             poss.append(p)
         return rots, poss

@@ -40,7 +40,10 @@ class HitPlannerConfig:
         replan_candidates: while a plan runs, a re-plan tries at most this many hit candidates (the
             running plan's hit time first); if none works, the running plan goes on.
         time_budget_ms: no further candidate is tried once a plan has run this long [ms] (None: all),
-            so that a re-plan at 200 Hz stays bounded; the reason says so.
+            so that a plan stays bounded; the reason says so.
+        replan_budget_ms: the same for a re-plan while a plan runs [ms] (None: no budget): a failed
+            re-plan changes nothing (the running plan goes on, the next prediction tries again), so
+            it gives up early and keeps the 200 Hz loop's latency bounded.
         precheck_factor: a candidate is dropped before the aim is solved when the fastest motion from
             rest to rest at its region cell's seed, or at its first hit pose, takes longer than this
             times the time left to the hit [-] (a heuristic: arriving moving may be quicker).
@@ -59,6 +62,7 @@ class HitPlannerConfig:
     hit_acceleration_fraction: float = 0.5
     slow_net_margin_m: float | None = 0.45
     time_budget_ms: float | None = None
+    replan_budget_ms: float | None = 2.5
     keep_within_m: float = 0.01
     replan_candidates: int = 2
     keep_within_mps: float = 0.1
@@ -70,6 +74,9 @@ class HitPlannerConfig:
         check_range(self, "commit_s", 0.0, 1.0)
         check(self.replan_candidates >= 1, self, "replan_candidates", "at least 1", self.replan_candidates)
         check_range(self, "latency_s", 0.0, 0.5)
+        for f in ("time_budget_ms", "replan_budget_ms"):
+            v = getattr(self, f)
+            check(v is None or (isinstance(v, int | float) and v > 0), self, f, "None or > 0", v)
         check_range(self, "sample_dt_s", 1e-4, 0.02)
         check_range(self, "limit_fraction", 0.1, 1.0)
         check_range(self, "hit_acceleration_fraction", 0.0, 1.0)

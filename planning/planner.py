@@ -159,6 +159,8 @@ class HitPlanner:
         timings = dict.fromkeys(("candidates", "precheck", "aim", "ik", "velocity", "motion", "check"), 0.0)
         tic = time.perf_counter()
         cands, why = candidates(prediction, t0, q0, self.spec.dq_max, self.region, self.config.hit)
+        # a re-plan: a plan is running (before its contact, or in its follow-through and return)
+        replan = act is not None and act.trajectory is not None and t0 <= act.trajectory.t_end
         if act is not None and act.ok and t0 < act.diagnostics.hit_t:
             # a re-plan first tries to keep the running plan's hit time: the smallest change of swing
             keep = candidate_at(
@@ -171,13 +173,16 @@ class HitPlanner:
             )
             if keep is not None:
                 cands = [keep] + [c for c in cands if abs(c.t - keep.t) >= self.config.hit.spacing_s]
+        if replan:
             # the running plan stays in force if no re-plan succeeds: a re-plan tries only a few
             cands = cands[: self.config.replan_candidates]
         timings["candidates"] += time.perf_counter() - tic
         result: PlanResult | None = None
         over_budget = False
+        budget = self.config.time_budget_ms
+        if replan and self.config.replan_budget_ms is not None:
+            budget = min(budget or math.inf, self.config.replan_budget_ms)
         for cand in cands:
-            budget = self.config.time_budget_ms
             if budget is not None and 1e3 * (time.perf_counter() - t_begin) > budget:
                 over_budget = True
                 break
@@ -191,7 +196,7 @@ class HitPlanner:
         if result is None:
             diag.reason = why if not cands else f"no feasible swing for {len(diag.tried)} hit candidates"
             if over_budget:
-                diag.reason += f" (stopped at the {self.config.time_budget_ms} ms budget)"
+                diag.reason += f" (stopped at the {budget} ms budget)"
             return PlanResult(None, diag)
         self.active = result
         return result

@@ -45,7 +45,8 @@ class RacketModel:
         max_out_speed_mps: fastest outgoing ball along x [m/s] (a flatter drive is not asked for).
         aim_tolerance_m: landing error at which the boundary solve stops [m].
         max_iterations: boundary-solve iterations [-].
-        flight_dt_s: RK4 step of the outgoing flight [s] (0.04 s lands within a micrometre of 0.005 s).
+        flight_dt_s: RK4 step of the outgoing flight [s] (0.05 s, the physics model's largest, lands
+            within 10 um of 2 ms steps).
         max_flight_s: longest outgoing flight considered [s].
     """
 
@@ -56,7 +57,7 @@ class RacketModel:
     max_out_speed_mps: float = 12.0
     aim_tolerance_m: float = 0.01
     max_iterations: int = 10
-    flight_dt_s: float = 0.04
+    flight_dt_s: float = 0.05
     max_flight_s: float = 1.5
 
     def __post_init__(self) -> None:
