@@ -42,8 +42,10 @@ class HitPlannerConfig:
         time_budget_ms: no further candidate is tried once a plan has run this long [ms] (None: all),
             so that a plan stays bounded; the reason says so.
         replan_budget_ms: the same for a re-plan while a plan runs [ms] (None: no budget): a failed
-            re-plan changes nothing (the running plan goes on, the next prediction tries again), so
-            it gives up early and keeps the 200 Hz loop's latency bounded.
+            re-plan changes nothing (the running plan goes on, the next prediction tries again).
+            Both budgets are wall time, so with either set a trial's outcome depends on the
+            machine's speed; the default is none (trials are reproducible), a re-plan being bounded
+            by `replan_candidates` instead.
         precheck_factor: a candidate is dropped before the aim is solved when the fastest motion from
             rest to rest at its region cell's seed, or at its first hit pose, takes longer than this
             times the time left to the hit [-] (a heuristic: arriving moving may be quicker).
@@ -62,7 +64,7 @@ class HitPlannerConfig:
     hit_acceleration_fraction: float = 0.5
     slow_net_margin_m: float | None = 0.45
     time_budget_ms: float | None = None
-    replan_budget_ms: float | None = 2.5
+    replan_budget_ms: float | None = None
     keep_within_m: float = 0.01
     replan_candidates: int = 2
     keep_within_mps: float = 0.1
