@@ -104,13 +104,18 @@ class HitCandidate:
     sigma_m: float
 
 
-def hittable_window(prediction: BallPrediction, t_now: float) -> tuple[NDArray[np.bool_], str]:
+def hittable_window(
+    prediction: BallPrediction, t_now: float, bounced: bool = False
+) -> tuple[NDArray[np.bool_], str]:
     """Which samples come after the first bounce on the robot's half and ahead of `t_now`, with a
-    reason when there are none."""
+    reason when there are none. `bounced`: the ball is known to have bounced on the robot's half
+    already, so a bounce the prediction shows is its second, and the window ends there."""
     times = prediction.times
     ahead = times >= t_now
     bt = prediction.bounce_t
-    if math.isfinite(bt):
+    if bounced:
+        after = np.ones(times.size, dtype=bool) if not math.isfinite(bt) else times < bt
+    elif math.isfinite(bt):
         if prediction.bounce_pos[0] >= 0:
             return np.zeros(times.size, dtype=bool), "the predicted bounce is on the opponent's half"
         after = times > bt
@@ -135,11 +140,12 @@ def hittable_window(prediction: BallPrediction, t_now: float) -> tuple[NDArray[n
 
 def candidates(
     prediction: BallPrediction, t_now: float, q_now: FloatArray, dq_max: FloatArray, region: HittingRegion,
-    config: HitPointConfig | None = None,
+    config: HitPointConfig | None = None, bounced: bool = False,
 ) -> tuple[list[HitCandidate], str]:  # fmt: skip
-    """Scored hit candidates, best first, and a reason when there are none (see the module docstring)."""
+    """Scored hit candidates, best first, and a reason when there are none (see the module docstring;
+    `bounced` as for `hittable_window`)."""
     c = config or HitPointConfig()
-    window, why = hittable_window(prediction, t_now + c.min_lead_s)
+    window, why = hittable_window(prediction, t_now + c.min_lead_s, bounced)
     if not window.any():
         return [], why
     idx = np.flatnonzero(window & (prediction.samples[:, 2] >= c.min_height_m))
@@ -196,13 +202,13 @@ def candidates(
 
 def candidate_at(
     prediction: BallPrediction, t: float, t_now: float, seed: FloatArray, region: HittingRegion,
-    config: HitPointConfig | None = None,
+    config: HitPointConfig | None = None, bounced: bool = False,
 ) -> HitCandidate | None:  # fmt: skip
     """The candidate at exactly time `t` [s] (the ball interpolated between samples), for a re-plan
     that keeps the running plan's hit time; None when the new prediction puts the ball there out of
     the hittable window or the region. It scores +inf: it is tried first."""
     c = config or HitPointConfig()
-    window, _ = hittable_window(prediction, t_now + c.min_lead_s)
+    window, _ = hittable_window(prediction, t_now + c.min_lead_s, bounced)
     times = prediction.times
     k = int(np.searchsorted(times, t)) - 1
     if k < 0 or k + 1 >= times.size or not (window[k] and window[k + 1]):

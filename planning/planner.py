@@ -108,11 +108,31 @@ class HitPlanner:
         # correction) and its Broyden Jacobian: the next solve's warm start
         self._aim_warm: dict[float, tuple[FloatArray, FloatArray]] = {}
         self._last_q_hit: tuple[FloatArray, FloatArray] | None = None  # (racket pos, q_hit)
+        self._robot_bounce_t: float | None = None  # the ball's bounce on the robot's half, once predicted
 
     def reset(self) -> None:
-        """Forget the running plan (e.g. after the arm was stopped)."""
+        """Forget the running plan (e.g. after the arm was stopped) and the ball's bounce."""
         self.active = None
         self._last_q_hit = None
+        self._robot_bounce_t = None
+
+    def bounced(self, prediction: BallPrediction) -> bool:
+        """Whether the ball has bounced on the robot's half already: an earlier prediction put its
+        bounce there and that time has passed (then a bounce this prediction shows is the second,
+        which ends the hittable window). Forgotten when the ball flies toward the opponent or is
+        back over the opponent's half (a new ball); call it with every prediction, in order."""
+        s = prediction.state
+        if s.vel[0] > 0:
+            self._robot_bounce_t = None
+            return False
+        if s.pos[0] > 0:  # not over the robot's half yet: a new ball, whose bounce is ahead
+            self._robot_bounce_t = None
+        if self._robot_bounce_t is not None and prediction.t >= self._robot_bounce_t:
+            return True
+        bt = prediction.bounce_t
+        if math.isfinite(bt) and bt > prediction.t and prediction.bounce_pos[0] < 0:
+            self._robot_bounce_t = bt
+        return False
 
     def start_state(self, state: JointState) -> tuple[float, FloatArray, FloatArray, FloatArray]:
         """When a new plan takes effect [s] and the commanded (q, dq, ddq) it must start from."""
@@ -145,20 +165,27 @@ class HitPlanner:
         if state.names != self.spec.joint_names:
             raise PlanningError(f"state joints {state.names} are not the robot's {self.spec.joint_names}")
         _check_inputs(prediction, state)
+        bounced = self.bounced(prediction)
         t0, q0, dq0, ddq0 = self.start_state(state)
         act = self.active
         if act is not None and act.ok and t0 < act.diagnostics.hit_t <= t0 + self.config.commit_s:
             d = PlanDiagnostics(**{**act.diagnostics.as_dict(), "reason": "committed", "tried": []})
             d.timings_ms = {"total": 1e3 * (time.perf_counter() - t_begin)}
             return PlanResult(act.trajectory, d)
-        if act is not None and act.ok and t0 < act.diagnostics.hit_t and self._still_valid(act, prediction):
+        if (
+            act is not None
+            and act.ok
+            and t0 < act.diagnostics.hit_t
+            and self._still_valid(act, prediction)
+            and not (bounced and act.diagnostics.hit_t >= prediction.bounce_t)  # past the second bounce
+        ):
             d = PlanDiagnostics(**{**act.diagnostics.as_dict(), "reason": "kept", "tried": []})
             d.timings_ms = {"total": 1e3 * (time.perf_counter() - t_begin)}
             return PlanResult(act.trajectory, d)
         diag = PlanDiagnostics(t_start=t0)
         timings = dict.fromkeys(("candidates", "precheck", "aim", "ik", "velocity", "motion", "check"), 0.0)
         tic = time.perf_counter()
-        cands, why = candidates(prediction, t0, q0, self.spec.dq_max, self.region, self.config.hit)
+        cands, why = candidates(prediction, t0, q0, self.spec.dq_max, self.region, self.config.hit, bounced)
         # a re-plan: a plan is running (before its contact, or in its follow-through and return)
         replan = act is not None and act.trajectory is not None and t0 <= act.trajectory.t_end
         if act is not None and act.ok and t0 < act.diagnostics.hit_t:
@@ -170,6 +197,7 @@ class HitPlanner:
                 np.array(act.diagnostics.q_hit),
                 self.region,
                 self.config.hit,
+                bounced,
             )
             if keep is not None:
                 cands = [keep] + [c for c in cands if abs(c.t - keep.t) >= self.config.hit.spacing_s]

@@ -87,3 +87,29 @@ def test_no_candidate_after_a_second_bounce() -> None:
         (pred.times > pred.bounce_t) & (np.abs(x) < 1.37) & (z <= 0.022) & (pred.sample_vel[:, 2] < 0)
     )
     assert down.size and last < down[0]
+
+
+def test_after_the_bounce_a_second_bounce_ends_the_window() -> None:
+    """Once the ball has bounced on the robot's half, a bounce the prediction shows is the second: the
+    ball is hittable only before it, not after it (the planner learns the first from its predictions)."""
+    from planning.hit_point import hittable_window
+    from planning.planner import HitPlanner
+
+    # a slow heavy backspin ball (from the launcher's `backspin`): bounces near the net, rises, comes
+    # down again on the robot's half
+    spin = np.array([31.0, 132.1, 0.0])
+    before = predict(np.array([1.677, -0.299, 0.242]), np.array([-3.018, 0.708, 2.591]), spin, horizon=1.0)
+    assert before.bounce_pos[0] < 0
+    k = int(np.searchsorted(before.times, before.bounce_t)) + 2  # two samples after the first bounce
+    t1 = float(before.times[k])
+    after = predict(before.samples[k], before.sample_vel[k], 0.8 * spin, t=t1, horizon=0.8)
+    assert after.bounce_pos[0] < 0 < after.bounce_t - t1  # the second bounce, still on the robot's half
+    planner = HitPlanner(SPEC, region=hitting_region(SPEC))
+    assert not planner.bounced(before)
+    assert planner.bounced(after)
+    window, _ = hittable_window(after, t1, bounced=True)
+    assert window.any() and np.all(after.times[window] < after.bounce_t)
+    naive, _ = hittable_window(after, t1)  # without that knowledge: the ball after its second bounce
+    assert np.all(after.times[naive] > after.bounce_t)
+    planner.reset()
+    assert not planner.bounced(after)  # a planner that never saw the first bounce cannot tell
