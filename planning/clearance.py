@@ -75,6 +75,7 @@ class BatchKinematics:
                  jm.idx_q)
             )  # fmt: skip
         self._model = model
+        self._frames: dict[int, tuple[int, FloatArray, FloatArray]] = {}
 
     def joints(self, qs: FloatArray) -> tuple[list[FloatArray], list[FloatArray]]:
         """Rotations (T, 3, 3) and positions (T, 3) of every joint (index 0: the universe)."""
@@ -104,10 +105,21 @@ class BatchKinematics:
     ) -> tuple[FloatArray | None, FloatArray]:
         """Rotation (T, 3, 3) (None unless `rotation`) and position (T, 3) of a frame, from the joints'
         placements `joints` returned."""
-        f = self._model.frames[frame_id]
-        r = rots[f.parentJoint]
-        p = poss[f.parentJoint] + r @ f.placement.translation
-        return (r @ f.placement.rotation if rotation else None), p
+        j, r_f, p_f = self._frame_placement(frame_id)
+        r = rots[j]
+        p = poss[j] + r @ p_f
+        return (r @ r_f if rotation else None), p
+
+    def _frame_placement(self, frame_id: int) -> tuple[int, FloatArray, FloatArray]:
+        """A frame's parent joint and placement in it (rotation, translation), read from the model once."""
+        if frame_id not in self._frames:
+            f = self._model.frames[frame_id]
+            self._frames[frame_id] = (
+                int(f.parentJoint),
+                f.placement.rotation.copy(),
+                f.placement.translation.copy(),
+            )
+        return self._frames[frame_id]
 
 
 class ClearanceCheck:

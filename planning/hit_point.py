@@ -153,12 +153,14 @@ def candidates(
         return [], "the ball stays below the lowest hitting height after its bounce"
     pos = prediction.samples[idx]
     racket = pos - np.array([CONTACT_OFFSET_M, 0.0, 0.0])
-    ok, _, margin = region.lookup(racket)
+    cells, inside = region.index(racket)
+    ci, cj, ck = cells.T
+    ok = inside & region.occupied[ci, cj, ck]
     if not ok.any():
         return [], "unreachable: the predicted trajectory after the bounce never enters the hitting region"
-    idx, pos, margin = idx[ok], pos[ok], margin[ok]
-    cells, _ = region.index(racket[ok])
-    seeds = region.seeds[cells[:, 0], cells[:, 1], cells[:, 2]]
+    ci, cj, ck = ci[ok], cj[ok], ck[ok]
+    idx, pos, margin = idx[ok], pos[ok], region.margin[ci, cj, ck]
+    seeds = region.seeds[ci, cj, ck]
     t = prediction.times[idx]
     reach = np.max(np.abs(seeds - q_now) / dq_max, axis=1) + c.accel_time_s
     slack = (t - t_now) - reach

@@ -240,7 +240,13 @@ class HitPlanner:
         # than one that arrives moving the way it goes (a heuristic, hence `precheck_factor`); from a
         # moving arm (a re-plan mid-swing) stopping is what takes time, so the tests are skipped
         at_rest = bool(np.all(np.abs(dq0) <= 0.05 * self.spec.dq_max))
-        fastest = fastest_s(self.spec, q0, dq0, ddq0, cand.seed, cfg.limit_fraction) if at_rest else 0.0
+        # (skipped when the candidate's own estimate of the travel leaves a clear margin)
+        sure = cand.slack_s > 0.1 * (cand.t - t0)
+        fastest = (
+            fastest_s(self.spec, q0, dq0, ddq0, cand.seed, cfg.limit_fraction)
+            if at_rest and not sure
+            else 0.0
+        )
         timings["precheck"] += time.perf_counter() - tic
         if fastest > cfg.precheck_factor * (cand.t - t0):
             raise PlanningError(
@@ -248,7 +254,10 @@ class HitPlanner:
                 f"{cand.t - t0:.3f} s"
             )
         w_in = spin_at(prediction, cand.t, cfg.physics)
-        seeds = [q0, cand.seed]  # from the arm's configuration: the least motion; else the region's
+        # IK seeds: mid-swing the arm's commanded configuration (already near a hit pose), from rest
+        # the region cell's (the racket already there, facing the opponent; fewer steps than from the
+        # ready pose), then the other; first of all the previous hit's, for a hit point close to it
+        seeds = [cand.seed, q0] if at_rest else [q0, cand.seed]
         if (
             self._last_q_hit is not None
             and np.linalg.norm(self._last_q_hit[0] - cand.ball_pos) < cfg.reuse_hit_within_m
