@@ -27,6 +27,10 @@ class HitPlannerConfig:
         limit_fraction: share of the speed and acceleration limits the swing may use [-].
         hit_acceleration_fraction: at contact the joints may still accelerate along their velocity, by
             up to this share of the acceleration limit (`planning.motion.hit_acceleration`) [-].
+        fast_hit_acceleration_fraction: when the swing is a little too slow with that, it is tried
+            again with this share (None: no second try): a swing that need not level off before
+            contact is shorter, but in MuJoCo it meets the ball less exactly (as the default for every
+            swing, 1.0 put 68 % of the loop's returns on target instead of 86 %).
         verify_with_safety_layer: also run `SafetyLayer.check` on every plan (slower; the fast check
             applies the same rules).
         reuse_hit_within_m: seed the IK with the previous hit configuration when the new hit point
@@ -62,6 +66,7 @@ class HitPlannerConfig:
     sample_dt_s: float = 0.005
     limit_fraction: float = 0.99
     hit_acceleration_fraction: float = 0.5
+    fast_hit_acceleration_fraction: float | None = 1.0
     slow_net_margin_m: float | None = 0.45
     time_budget_ms: float | None = None
     replan_budget_ms: float | None = None
@@ -82,5 +87,8 @@ class HitPlannerConfig:
         check_range(self, "sample_dt_s", 1e-4, 0.02)
         check_range(self, "limit_fraction", 0.1, 1.0)
         check_range(self, "hit_acceleration_fraction", 0.0, 1.0)
+        fast = self.fast_hit_acceleration_fraction
+        check(fast is None or (isinstance(fast, int | float) and 0.0 <= fast <= 1.0), self,
+              "fast_hit_acceleration_fraction", "None or in [0, 1]", fast)  # fmt: skip
         check_range(self, "precheck_factor", 1.0, 10.0)
         check(self.reuse_hit_within_m >= 0, self, "reuse_hit_within_m", ">= 0", self.reuse_hit_within_m)

@@ -96,8 +96,7 @@ def hit_acceleration(
     """Joint accelerations [rad/s^2] at contact: still speeding up along dq_hit, by `fraction` of the
     acceleration limit, but no more than lets the speed settle below its limit under the jerk limit
     (|dq| + a^2 / (2 j) <= dq_max, with a 10 % margin on a). An approach that need not level its
-    acceleration off is often shorter (not always: Ruckig's profile to it may differ); on the
-    planning benchmark, half the limit returned 10 of 25 balls at a 0.25 s lead instead of 8."""
+    acceleration off is often shorter (not always: Ruckig's profile to it may differ)."""
     v_max, a_max = limit_fraction * spec.dq_max, limit_fraction * spec.ddq_max
     room = np.maximum(v_max - np.abs(dq_hit), 0.0)
     return np.sign(dq_hit) * np.minimum(fraction * a_max, 0.9 * np.sqrt(2.0 * spec.dddq_max * room))

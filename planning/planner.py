@@ -264,25 +264,48 @@ class HitPlanner:
         ):
             seeds.insert(0, self._last_q_hit[1])
 
-        # the return first as configured; when the swing is too slow for it, a higher, slower return
-        # (less racket speed, so less joint speed to reach) if configured
-        models = [cfg.racket]
+        # the swing as configured first; when it is a little too slow, one that still accelerates at
+        # contact by the whole acceleration limit (shorter, tracked a little less exactly), then (also
+        # for a racket too fast) a higher, slower return (less racket speed, so less joint speed)
+        attempts: list[tuple[RacketModel, float, str]] = [(cfg.racket, cfg.hit_acceleration_fraction, "")]
+        fast = cfg.fast_hit_acceleration_fraction
+        if fast is not None and fast > cfg.hit_acceleration_fraction:
+            attempts.append(
+                (cfg.racket, fast, f"the swing still accelerates at contact ({fast:.2f} of the limit)")
+            )
         if cfg.slow_net_margin_m is not None and cfg.slow_net_margin_m > cfg.racket.net_margin_m:
-            models.append(dataclasses.replace(cfg.racket, net_margin_m=cfg.slow_net_margin_m))
-        for k, model in enumerate(models):
+            slow = dataclasses.replace(cfg.racket, net_margin_m=cfg.slow_net_margin_m)
+            attempts.append(
+                (
+                    slow,
+                    attempts[-1][1],
+                    f"the return was raised to {cfg.slow_net_margin_m:.2f} m over the net",
+                )
+            )
+        k = 0
+        while True:
+            model, accel, what = attempts[k]
             try:
                 rs, pose, vel, sw = self._stroke(cand, w_in, target, t0, q0, dq0, ddq0, seeds, at_rest, model,
-                                                 timings)  # fmt: skip
+                                                 accel, timings)  # fmt: skip
                 break
             except PlanningError as exc:
-                # a slower return helps a swing that is a little too slow (or a racket too fast)
-                near = isinstance(exc, TooSlow) and exc.fastest_s <= 1.25 * exc.available_s
-                if k + 1 == len(models) or not (near or str(exc).startswith("hit velocity")):
+                if (
+                    isinstance(exc, TooSlow)
+                    and exc.fastest_s <= 1.25 * exc.available_s
+                    and k + 1 < len(attempts)
+                ):
+                    k += 1  # a little too slow: the next, faster or slower-returning, swing
+                elif (
+                    str(exc).startswith("hit velocity")
+                    and attempts[-1][0] is not cfg.racket
+                    and k + 1 < len(attempts)
+                ):
+                    k = len(attempts) - 1  # a racket too fast: the slower return
+                else:
                     raise
-        if k > 0:
-            diag.tried.append(
-                f"t={cand.t:.3f}: the return was raised to {models[k].net_margin_m:.2f} m over the net"
-            )
+        if what:
+            diag.tried.append(f"t={cand.t:.3f}: {what}")
         tic = time.perf_counter()
         traj = sw.trajectory(self.spec.joint_names, cfg.sample_dt_s)
         timings["motion"] += time.perf_counter() - tic
@@ -350,7 +373,7 @@ class HitPlanner:
     def _stroke(
         self, cand: HitCandidate, w_in: FloatArray, target: FloatArray, t0: float, q0: FloatArray,
         dq0: FloatArray, ddq0: FloatArray, seeds: list[FloatArray], at_rest: bool, model: RacketModel,
-        timings: dict[str, float],
+        accel_fraction: float, timings: dict[str, float],
     ) -> tuple[RacketState, Any, Any, Any]:  # fmt: skip
         """Racket state, pose, hit velocity and swing for one candidate and one return model.
 
@@ -397,7 +420,7 @@ class HitPlanner:
 
         tic = time.perf_counter()
         try:
-            ddq_hit = hit_acceleration(self.spec, vel.dq, cfg.hit_acceleration_fraction, cfg.limit_fraction)
+            ddq_hit = hit_acceleration(self.spec, vel.dq, accel_fraction, cfg.limit_fraction)
             sw = swing(
                 self.spec, t0, q0, dq0, ddq0, pose.q, vel.dq, cand.t - t0,
                 limit_fraction=cfg.limit_fraction, ddq_hit=ddq_hit,
