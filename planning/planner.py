@@ -16,7 +16,8 @@ One `plan` call:
       that pose must fit the time to the hit;
    c. the hit joint velocity (`RacketIK.solve_velocity`),
    d. the Ruckig swing to the hit state at the hit time, follow-through and return
-      (`planning.motion.swing`; a hit too soon for the fastest swing fails here),
+      (`planning.motion.swing`; a hit too soon for the fastest swing fails here; one a little too
+      soon is tried again still accelerating at contact, then with a higher, slower return),
    e. the trajectory, sampled, checked against the safety layer's rules (`planning.clearance`, and
       `SafetyLayer.check` itself when `verify_with_safety_layer`);
 4. a `PlanResult`: the trajectory (None when every candidate failed) and its diagnostics.
@@ -235,12 +236,11 @@ class HitPlanner:
     ) -> PlanResult:  # fmt: skip
         cfg = self.config
         tic = time.perf_counter()
-        # cheap first tests (20 us of Ruckig each): the fastest motion from rest to rest at the region
-        # cell's seed, then at a first hit pose. From rest, a motion to rest is usually not much longer
-        # than one that arrives moving the way it goes (a heuristic, hence `precheck_factor`); from a
-        # moving arm (a re-plan mid-swing) stopping is what takes time, so the tests are skipped
+        # a cheap first test (20 us of Ruckig): from rest, the fastest motion to rest at the region
+        # cell's seed must fit the time to the hit (`precheck_factor` allows for a swing that arrives
+        # moving, which may be quicker). Skipped mid-swing (stopping is what takes time then) and when
+        # the candidate's own travel estimate leaves a clear margin; `_stroke` tests the hit pose so
         at_rest = bool(np.all(np.abs(dq0) <= 0.05 * self.spec.dq_max))
-        # (skipped when the candidate's own estimate of the travel leaves a clear margin)
         sure = cand.slack_s > 0.1 * (cand.t - t0)
         fastest = (
             fastest_s(self.spec, q0, dq0, ddq0, cand.seed, cfg.limit_fraction)

@@ -145,3 +145,21 @@ def test_a_plan_is_kept_while_the_prediction_agrees_and_replanned_when_it_moves(
     assert again.diagnostics.reason == "kept" and again.trajectory is first.trajectory
     moved = planner.plan(incoming(0.0, y=0.03), ready(0.01), TARGET)
     assert moved.diagnostics.reason == "planned" and moved.trajectory is not first.trajectory
+
+
+def test_a_swing_a_little_too_slow_is_tried_again_still_accelerating_at_contact() -> None:
+    """A wide, late ball: at the best hit point the configured swing is a little too slow; the planner
+    tries it again still accelerating at contact by the whole limit and sends that (the safety layer
+    accepts it), where a planner without the second try (and without the higher return) finds that
+    hit point too slow and falls back to another."""
+    from planning.config import HitPlannerConfig
+
+    ball = predict(np.array([-0.015, 0.372, 0.204]), np.array([-6.005, 1.278, -2.411]))
+    res = HitPlanner(SPEC).plan(ball, ready(), TARGET)
+    assert res.ok and any("still accelerates at contact" in m for m in res.diagnostics.tried)
+    SafetyLayer(SPEC).check(res.trajectory, ready())  # type: ignore[arg-type]
+    plain = HitPlanner(SPEC, HitPlannerConfig(fast_hit_acceleration_fraction=None, slow_net_margin_m=None))
+    other = plain.plan(ball, ready(), TARGET)
+    best = f"t={res.diagnostics.hit_t:.3f}: too slow"
+    assert any(m.startswith(best) for m in other.diagnostics.tried)
+    assert not other.ok or abs(other.diagnostics.hit_t - res.diagnostics.hit_t) > 1e-6
