@@ -10,7 +10,7 @@ from planning.racket import RacketModel
 from planning.region import RegionConfig
 from prediction.physics import DEFAULT, PhysicsConfig
 from robots.safety import SafetyConfig
-from ttbot.config import check, check_range
+from ttbot.config import check, check_positive, check_range
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -44,12 +44,9 @@ class HitPlannerConfig:
         replan_candidates: while a plan runs, a re-plan tries at most this many hit candidates (the
             running plan's hit time first); if none works, the running plan goes on.
         time_budget_ms: no further candidate is tried once a plan has run this long [ms] (None: all),
-            so that a plan stays bounded; the reason says so.
-        replan_budget_ms: the same for a re-plan while a plan runs [ms] (None: no budget): a failed
-            re-plan changes nothing (the running plan goes on, the next prediction tries again).
-            Both budgets are wall time, so with either set a trial's outcome depends on the
-            machine's speed; the default is none (trials are reproducible), a re-plan being bounded
-            by `replan_candidates` instead.
+            so that a plan stays bounded; the reason says so. It is wall time, so with it set a
+            trial's outcome depends on the machine's speed; the default is none (trials are
+            reproducible), a re-plan being bounded by `replan_candidates` instead.
         precheck_factor: a candidate is dropped before the aim is solved when the fastest motion from
             rest to rest at its region cell's seed, or at its first hit pose, takes longer than this
             times the time left to the hit [-] (a heuristic: arriving moving may be quicker).
@@ -69,7 +66,6 @@ class HitPlannerConfig:
     fast_hit_acceleration_fraction: float | None = 1.0
     slow_net_margin_m: float | None = 0.45
     time_budget_ms: float | None = None
-    replan_budget_ms: float | None = None
     keep_within_m: float = 0.01
     replan_candidates: int = 2
     keep_within_mps: float = 0.1
@@ -81,14 +77,12 @@ class HitPlannerConfig:
         check_range(self, "commit_s", 0.0, 1.0)
         check(self.replan_candidates >= 1, self, "replan_candidates", "at least 1", self.replan_candidates)
         check_range(self, "latency_s", 0.0, 0.5)
-        for f in ("time_budget_ms", "replan_budget_ms"):
-            v = getattr(self, f)
-            check(v is None or (isinstance(v, int | float) and v > 0), self, f, "None or > 0", v)
+        if self.time_budget_ms is not None:
+            check_positive(self, "time_budget_ms")
         check_range(self, "sample_dt_s", 1e-4, 0.02)
         check_range(self, "limit_fraction", 0.1, 1.0)
         check_range(self, "hit_acceleration_fraction", 0.0, 1.0)
-        fast = self.fast_hit_acceleration_fraction
-        check(fast is None or (isinstance(fast, int | float) and 0.0 <= fast <= 1.0), self,
-              "fast_hit_acceleration_fraction", "None or in [0, 1]", fast)  # fmt: skip
+        if self.fast_hit_acceleration_fraction is not None:
+            check_range(self, "fast_hit_acceleration_fraction", 0.0, 1.0)
         check_range(self, "precheck_factor", 1.0, 10.0)
         check(self.reuse_hit_within_m >= 0, self, "reuse_hit_within_m", ">= 0", self.reuse_hit_within_m)

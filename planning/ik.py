@@ -234,17 +234,15 @@ class RacketIK:
         return np.where(over, 0.0, FLOOR_LAYER_Z) + r + self.config.clearance_m
 
     def solve_pose(
-        self, position: FloatArray, normal: FloatArray, q_seed: FloatArray, q_ref: FloatArray | None = None,
-        coarse: float = 1.0,
-    ) -> PoseSolution:  # fmt: skip
+        self, position: FloatArray, normal: FloatArray, q_seed: FloatArray, q_ref: FloatArray | None = None
+    ) -> PoseSolution:
         """Joint positions [rad] putting the racket centre at `position` [m] with blade normal `normal`.
 
         Iterates the pose QP from `q_seed`; `q_ref` (default the ready pose) is the posture the free
-        rotation about the normal is pulled toward; `coarse` > 1 multiplies the tolerances (a first,
-        approximate pose).
+        rotation about the normal is pulled toward.
         """
         c, s = self.config, self.spec
-        tol_p, tol_n = coarse * c.position_tolerance_m, coarse * c.normal_tolerance_rad
+        tol_p, tol_n = c.position_tolerance_m, c.normal_tolerance_rad
         target = np.asarray(position, dtype=np.float64)
         n_star = np.asarray(normal, dtype=np.float64) / np.linalg.norm(normal)
         q = np.clip(

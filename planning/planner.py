@@ -169,33 +169,29 @@ class HitPlanner:
         bounced = self.bounced(prediction)
         t0, q0, dq0, ddq0 = self.start_state(state)
         act = self.active
-        if act is not None and act.ok and t0 < act.diagnostics.hit_t <= t0 + self.config.commit_s:
-            d = PlanDiagnostics(**{**act.diagnostics.as_dict(), "reason": "committed", "tried": []})
-            d.timings_ms = {"total": 1e3 * (time.perf_counter() - t_begin)}
-            return PlanResult(act.trajectory, d)
+        # the running plan, while its contact is still ahead
+        ahead = act if act is not None and act.ok and t0 < act.diagnostics.hit_t else None
+        if ahead is not None and ahead.diagnostics.hit_t <= t0 + self.config.commit_s:
+            return self._unchanged(ahead, "committed", t_begin)
         if (
-            act is not None
-            and act.ok
-            and t0 < act.diagnostics.hit_t
-            and self._still_valid(act, prediction)
-            and not (bounced and act.diagnostics.hit_t >= prediction.bounce_t)  # past the second bounce
+            ahead is not None
+            and self._still_valid(ahead, prediction)
+            and not (bounced and ahead.diagnostics.hit_t >= prediction.bounce_t)  # past the second bounce
         ):
-            d = PlanDiagnostics(**{**act.diagnostics.as_dict(), "reason": "kept", "tried": []})
-            d.timings_ms = {"total": 1e3 * (time.perf_counter() - t_begin)}
-            return PlanResult(act.trajectory, d)
+            return self._unchanged(ahead, "kept", t_begin)
         diag = PlanDiagnostics(t_start=t0)
         timings = dict.fromkeys(("candidates", "precheck", "aim", "ik", "velocity", "motion", "check"), 0.0)
         tic = time.perf_counter()
         cands, why = candidates(prediction, t0, q0, self.spec.dq_max, self.region, self.config.hit, bounced)
         # a re-plan: a plan is running (before its contact, or in its follow-through and return)
         replan = act is not None and act.trajectory is not None and t0 <= act.trajectory.t_end
-        if act is not None and act.ok and t0 < act.diagnostics.hit_t:
+        if ahead is not None:
             # a re-plan first tries to keep the running plan's hit time: the smallest change of swing
             keep = candidate_at(
                 prediction,
-                act.diagnostics.hit_t,
+                ahead.diagnostics.hit_t,
                 t0,
-                np.array(act.diagnostics.q_hit),
+                np.array(ahead.diagnostics.q_hit),
                 self.region,
                 self.config.hit,
                 bounced,
@@ -209,8 +205,6 @@ class HitPlanner:
         result: PlanResult | None = None
         over_budget = False
         budget = self.config.time_budget_ms
-        if replan and self.config.replan_budget_ms is not None:
-            budget = min(budget or math.inf, self.config.replan_budget_ms)
         for cand in cands:
             if budget is not None and 1e3 * (time.perf_counter() - t_begin) > budget:
                 over_budget = True
@@ -264,48 +258,34 @@ class HitPlanner:
         ):
             seeds.insert(0, self._last_q_hit[1])
 
-        # the swing as configured first; when it is a little too slow, one that still accelerates at
-        # contact by the whole acceleration limit (shorter, tracked a little less exactly), then (also
-        # for a racket too fast) a higher, slower return (less racket speed, so less joint speed)
-        attempts: list[tuple[RacketModel, float, str]] = [(cfg.racket, cfg.hit_acceleration_fraction, "")]
+        # the swing as configured; when it is a little too slow, again still accelerating at contact by
+        # more of the limit (`_stroke`); when still too slow, or the racket too fast, a higher, slower
+        # return (less racket speed, so less joint speed to reach), if configured
         fast = cfg.fast_hit_acceleration_fraction
+        accels = [cfg.hit_acceleration_fraction]
         if fast is not None and fast > cfg.hit_acceleration_fraction:
-            attempts.append(
-                (cfg.racket, fast, f"the swing still accelerates at contact ({fast:.2f} of the limit)")
-            )
+            accels.append(fast)
+        models = [cfg.racket]
         if cfg.slow_net_margin_m is not None and cfg.slow_net_margin_m > cfg.racket.net_margin_m:
-            slow = dataclasses.replace(cfg.racket, net_margin_m=cfg.slow_net_margin_m)
-            attempts.append(
-                (
-                    slow,
-                    attempts[-1][1],
-                    f"the return was raised to {cfg.slow_net_margin_m:.2f} m over the net",
-                )
-            )
-        k = 0
-        while True:
-            model, accel, what = attempts[k]
+            models.append(dataclasses.replace(cfg.racket, net_margin_m=cfg.slow_net_margin_m))
+        for k, model in enumerate(models):
+            tries = accels if k == 0 else accels[-1:]  # a raised return at the fastest swing
             try:
-                rs, pose, vel, sw = self._stroke(cand, w_in, target, t0, q0, dq0, ddq0, seeds, at_rest, model,
-                                                 accel, timings)  # fmt: skip
+                rs, pose, vel, sw, accel = self._stroke(cand, w_in, target, t0, q0, dq0, ddq0, seeds, at_rest,
+                                                        model, tries, timings)  # fmt: skip
                 break
             except PlanningError as exc:
-                if (
-                    isinstance(exc, TooSlow)
-                    and exc.fastest_s <= 1.25 * exc.available_s
-                    and k + 1 < len(attempts)
-                ):
-                    k += 1  # a little too slow: the next, faster or slower-returning, swing
-                elif (
-                    str(exc).startswith("hit velocity")
-                    and attempts[-1][0] is not cfg.racket
-                    and k + 1 < len(attempts)
-                ):
-                    k = len(attempts) - 1  # a racket too fast: the slower return
-                else:
+                near = isinstance(exc, TooSlow) and exc.fastest_s <= 1.25 * exc.available_s
+                if k + 1 == len(models) or not (near or str(exc).startswith("hit velocity")):
                     raise
-        if what:
-            diag.tried.append(f"t={cand.t:.3f}: {what}")
+        if k > 0:
+            diag.tried.append(
+                f"t={cand.t:.3f}: the return was raised to {model.net_margin_m:.2f} m over the net"
+            )
+        elif accel != accels[0]:
+            diag.tried.append(
+                f"t={cand.t:.3f}: the swing still accelerates at contact ({accel:.2f} of the limit)"
+            )
         tic = time.perf_counter()
         traj = sw.trajectory(self.spec.joint_names, cfg.sample_dt_s)
         timings["motion"] += time.perf_counter() - tic
@@ -341,6 +321,13 @@ class HitPlanner:
         diag.ik_iterations, diag.aim_iterations = pose.iterations, rs.iterations
         return PlanResult(traj, diag)
 
+    @staticmethod
+    def _unchanged(act: PlanResult, reason: str, t_begin: float) -> PlanResult:
+        """The running plan again, its diagnostics' reason set to `reason` ("committed" or "kept")."""
+        d = PlanDiagnostics(**{**act.diagnostics.as_dict(), "reason": reason, "tried": []})
+        d.timings_ms = {"total": 1e3 * (time.perf_counter() - t_begin)}
+        return PlanResult(act.trajectory, d)
+
     def _still_valid(self, act: PlanResult, prediction: BallPrediction) -> bool:
         """Whether the new prediction puts the ball, at the running plan's hit time, where that plan
         expects it: within `keep_within_m` [m] and `keep_within_mps` [m/s]. Then re-planning would
@@ -373,13 +360,16 @@ class HitPlanner:
     def _stroke(
         self, cand: HitCandidate, w_in: FloatArray, target: FloatArray, t0: float, q0: FloatArray,
         dq0: FloatArray, ddq0: FloatArray, seeds: list[FloatArray], at_rest: bool, model: RacketModel,
-        accel_fraction: float, timings: dict[str, float],
-    ) -> tuple[RacketState, Any, Any, Any]:  # fmt: skip
-        """Racket state, pose, hit velocity and swing for one candidate and one return model.
+        accels: list[float], timings: dict[str, float],
+    ) -> tuple[RacketState, Any, Any, Any, float]:  # fmt: skip
+        """Racket state, pose, hit velocity, swing and its hit acceleration fraction for one candidate
+        and one return model.
 
         The aim (warm-started from the last solve), the pose (from each of `seeds` until one reaches
         it; the pose found is put first in `seeds`, for a next try with another model), from rest the
-        quick test that the pose can be reached in time, the hit velocity, the swing."""
+        quick test that the pose can be reached in time, the hit velocity, and the swing with the
+        first of `accels` (shares of the acceleration limit at contact) with which it is in time; a
+        swing a little too slow (within 25 %) is tried with the next."""
         cfg = self.config
         guess, jac = self._aim_start(target, model)
         tic = time.perf_counter()
@@ -420,13 +410,19 @@ class HitPlanner:
 
         tic = time.perf_counter()
         try:
-            ddq_hit = hit_acceleration(self.spec, vel.dq, accel_fraction, cfg.limit_fraction)
-            sw = swing(
-                self.spec, t0, q0, dq0, ddq0, pose.q, vel.dq, cand.t - t0,
-                limit_fraction=cfg.limit_fraction, ddq_hit=ddq_hit,
-            )  # fmt: skip
+            for j, accel in enumerate(accels):
+                ddq_hit = hit_acceleration(self.spec, vel.dq, accel, cfg.limit_fraction)
+                try:
+                    sw = swing(
+                        self.spec, t0, q0, dq0, ddq0, pose.q, vel.dq, cand.t - t0,
+                        limit_fraction=cfg.limit_fraction, ddq_hit=ddq_hit,
+                    )  # fmt: skip
+                    break
+                except TooSlow as exc:
+                    if j + 1 == len(accels) or exc.fastest_s > 1.25 * exc.available_s:
+                        raise
         finally:
             timings["motion"] += time.perf_counter() - tic
         self._aim_warm[model.net_margin_m] = (rs.virtual_aim - self._nominal(target, model), rs.jacobian)
         self._last_q_hit = (racket_pos.copy(), pose.q.copy())
-        return rs, pose, vel, sw
+        return rs, pose, vel, sw, accel
