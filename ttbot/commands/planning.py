@@ -170,7 +170,6 @@ def _bench_plan(args: argparse.Namespace) -> int:
     tic = time.perf_counter()
     planner = HitPlanner(spec)
     setup_s = time.perf_counter() - tic
-    rng = np.random.default_rng(args.seed)
     balls = launch(args.distribution, args.n, args.seed)
     rig = load_rig(args.rig)
     frame_dt, latency = 1.0 / rig.trigger_hz, LatencyModel().perception_s
@@ -191,7 +190,7 @@ def _bench_plan(args: argparse.Namespace) -> int:
     replan_reasons: dict[str, int] = {}
     n_tried: list[int] = []
     n_reach = n_feasible = 0
-    for ball in balls:
+    for i, ball in enumerate(balls):
         flight = fly(ball, duration_s=1.6, sample_dt_s=0.002, stop_at="dead")
         tb = flight.first_bounce_t
         after = np.flatnonzero((flight.times > tb) & (flight.pos[:, 0] <= args.hit_plane_x))
@@ -203,6 +202,8 @@ def _bench_plan(args: argparse.Namespace) -> int:
         t_first = seen_from + (init_points - 1) * frame_dt  # the predictor's first prediction
         if args.lead_s is not None:
             t_first = max(t_first, t_cross - args.lead_s)
+        # each ball its own noise stream: a change to one ball's plans leaves the others' observations
+        rng = np.random.default_rng([args.seed, i])
         obs = _Observer(flight, args.obs_noise_m, rng, seen_from, seen_until, frame_dt)
         planner.reset()
         running: Any = None
