@@ -49,13 +49,14 @@ class BatchKinematics:
     """Forward kinematics of many configurations at once, from a Pinocchio model's joint placements,
     axes and frame placements (revolute and prismatic joints): o_M_j = o_M_parent(j) jointPlacement_j
     M_j(q_j), with Rodrigues' formula R = I + sin(q) K + (1 - cos(q)) K^2 for a revolute joint of
-    axis a (K = [a]x). Numpy over the batch instead of one Pinocchio call per configuration; the
-    tests check it against Pinocchio."""
+    axis a (K = [a]x), so that R_pl R(q) = [1, sin q, 1 - cos q] . [R_pl, R_pl K, R_pl K^2]: one
+    product for every joint's local rotation at every time, then one batched product per joint down
+    the chain. Numpy over the batch instead of one Pinocchio call per configuration; the tests check
+    it against Pinocchio."""
 
     def __init__(self, model: Any) -> None:
-        self._joints: list[
-            tuple[int, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, bool, int]
-        ] = []
+        self._joints: list[tuple[int, FloatArray, FloatArray, bool, int]] = []
+        mats: list[FloatArray] = []  # per joint (3, 9): R_pl, R_pl K, R_pl K^2 flattened
         for j in range(1, model.njoints):
             jm = model.joints[j]
             kind = jm.shortname()
@@ -69,11 +70,14 @@ class BatchKinematics:
             pl = model.jointPlacements[j]
             r_pl = pl.rotation.copy()
             k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-            # R_pl R(q) = R_pl + sin(q) R_pl K + (1 - cos(q)) R_pl K^2: three constant matrices
-            self._joints.append(
-                (int(model.parents[j]), r_pl, pl.translation.copy(), axis, r_pl @ k, r_pl @ k @ k, prismatic,
-                 jm.idx_q)
-            )  # fmt: skip
+            # a prismatic joint's rotation is R_pl alone: coefficients (1, 0, 0) on zero matrices
+            kk = np.zeros((3, 3)) if prismatic else r_pl @ k
+            mats.append(np.stack([r_pl, kk, (kk @ k) if not prismatic else kk]).reshape(3, 9))
+            parent, p_pl = int(model.parents[j]), pl.translation.copy()
+            self._joints.append((parent, p_pl, r_pl @ axis, prismatic, jm.idx_q))
+        self._mats = np.stack(mats)  # (J, 3, 9)
+        self._iq = np.array([iq for *_, iq in self._joints])
+        self._revolute = np.array([not pr for _, _, _, pr, _ in self._joints])
         self._model = model
         self._frames: dict[int, tuple[int, FloatArray, FloatArray]] = {}
 
@@ -81,21 +85,22 @@ class BatchKinematics:
         """Rotations (T, 3, 3) and positions (T, 3) of every joint (index 0: the universe)."""
         qs = np.atleast_2d(qs)
         t = qs.shape[0]
+        q = qs[:, self._iq]  # (T, J)
+        coef = np.empty((t, q.shape[1], 1, 3))
+        coef[..., 0, 0] = 1.0
+        coef[..., 0, 1] = np.sin(q) * self._revolute
+        coef[..., 0, 2] = (1.0 - np.cos(q)) * self._revolute
+        local = (coef @ self._mats).reshape(t, -1, 3, 3)  # (T, J, 3, 3): R_pl R(q_j)
         rots: list[FloatArray] = [np.broadcast_to(np.eye(3), (t, 3, 3))]
         poss: list[FloatArray] = [np.zeros((t, 3))]
-        for parent, r_pl, p_pl, axis, rk, rkk, prismatic, iq in self._joints:
+        for i, (parent, p_pl, axis_par, prismatic, _) in enumerate(self._joints):
             r_par, p_par = rots[parent], poss[parent]
-            p = p_par + r_par @ p_pl
-            q = qs[:, iq]
-            if prismatic:
-                r = r_par @ r_pl
-                p = p + (r @ axis) * q[:, None]
-            elif parent == 0:
-                r = r_pl + np.sin(q)[:, None, None] * rk + (1 - np.cos(q))[:, None, None] * rkk
-            else:  # R_par (R_pl + s R_pl K + (1 - c) R_pl K^2): three (3T x 3) @ (3 x 3) products
-                flat = r_par.reshape(-1, 3)
-                m, mk, mkk = ((flat @ x).reshape(t, 3, 3) for x in (r_pl, rk, rkk))
-                r = m + np.sin(q)[:, None, None] * mk + (1 - np.cos(q))[:, None, None] * mkk
+            if parent == 0:
+                r, p = local[:, i], np.broadcast_to(p_pl, (t, 3))
+            else:
+                r, p = r_par @ local[:, i], p_par + r_par @ p_pl
+            if prismatic:  # the slide along the axis, in the parent's frame rotated by R_pl
+                p = p + (r_par @ axis_par) * q[:, i, None]
             rots.append(r)
             poss.append(p)
         return rots, poss

@@ -90,6 +90,7 @@ class HitCandidate:
     Attributes:
         t: absolute hit time [s]. ball_pos: ball centre [m]. ball_vel: ball velocity [m/s].
         seed: the region's seed configuration for its cell [rad].
+        alt_seed: a second IK start: the cell's sampled configuration, when it differs [rad].
         score: the weighted total. terms: each term's value before weighting.
         slack_s: time to spare after reaching the seed [s]. sigma_m: predicted position std [m].
     """
@@ -102,6 +103,7 @@ class HitCandidate:
     terms: dict[str, float]
     slack_s: float
     sigma_m: float
+    alt_seed: FloatArray | None = None
 
 
 def hittable_window(
@@ -160,7 +162,7 @@ def candidates(
         return [], "unreachable: the predicted trajectory after the bounce never enters the hitting region"
     ci, cj, ck = ci[ok], cj[ok], ck[ok]
     idx, pos, margin = idx[ok], pos[ok], region.margin[ci, cj, ck]
-    seeds = region.seeds[ci, cj, ck]
+    seeds, sampled = region.seeds[ci, cj, ck], region.sampled[ci, cj, ck]
     t = prediction.times[idx]
     reach = np.max(np.abs(seeds - q_now) / dq_max, axis=1) + c.accel_time_s
     slack = (t - t_now) - reach
@@ -195,6 +197,7 @@ def candidates(
                 terms={name: float(v[k]) for name, v in terms.items()},
                 slack_s=float(slack[k]),
                 sigma_m=float(sigma[k]),
+                alt_seed=None if np.array_equal(sampled[k], seeds[k]) else sampled[k].copy(),
             )
         )
         if len(out) >= c.max_candidates:

@@ -110,6 +110,11 @@ class HitPlanner:
         self._aim_warm: dict[float, tuple[FloatArray, FloatArray]] = {}
         self._last_q_hit: tuple[FloatArray, FloatArray] | None = None  # (racket pos, q_hit)
         self._robot_bounce_t: float | None = None  # the ball's bounce on the robot's half, once predicted
+        # the return models a candidate is tried with: the configured one, then the higher, slower one
+        c = self.config
+        self._models = [c.racket]
+        if c.slow_net_margin_m is not None and c.slow_net_margin_m > c.racket.net_margin_m:
+            self._models.append(dataclasses.replace(c.racket, net_margin_m=c.slow_net_margin_m))
 
     def reset(self) -> None:
         """Forget the running plan (e.g. after the arm was stopped) and the ball's bounce."""
@@ -248,10 +253,12 @@ class HitPlanner:
                 f"{cand.t - t0:.3f} s"
             )
         w_in = spin_at(prediction, cand.t, cfg.physics)
-        # IK seeds: mid-swing the arm's commanded configuration (already near a hit pose), from rest
-        # the region cell's (the racket already there, facing the opponent; fewer steps than from the
-        # ready pose), then the other; first of all the previous hit's, for a hit point close to it
-        seeds = [cand.seed, q0] if at_rest else [q0, cand.seed]
+        # IK seeds: mid-swing the arm's commanded configuration (already near a hit pose), then the
+        # region cell's (the racket already there, facing the opponent) and the cell's sampled
+        # configuration (another posture); from rest the cell's two alone (from the ready pose the IK
+        # next to never converges); first of all the previous hit's, for a hit point close to it
+        seeds = [] if at_rest else [q0]
+        seeds += [cand.seed] if cand.alt_seed is None else [cand.seed, cand.alt_seed]
         if (
             self._last_q_hit is not None
             and np.linalg.norm(self._last_q_hit[0] - cand.ball_pos) < cfg.reuse_hit_within_m
@@ -265,9 +272,7 @@ class HitPlanner:
         accels = [cfg.hit_acceleration_fraction]
         if fast is not None and fast > cfg.hit_acceleration_fraction:
             accels.append(fast)
-        models = [cfg.racket]
-        if cfg.slow_net_margin_m is not None and cfg.slow_net_margin_m > cfg.racket.net_margin_m:
-            models.append(dataclasses.replace(cfg.racket, net_margin_m=cfg.slow_net_margin_m))
+        models = self._models
         for k, model in enumerate(models):
             tries = accels if k == 0 else accels[-1:]  # a raised return at the fastest swing
             try:

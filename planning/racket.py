@@ -11,7 +11,6 @@ All vectors are in the world frame (DESIGN.md: x toward the opponent, z up), SI 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -45,8 +44,8 @@ class RacketModel:
         max_out_speed_mps: fastest outgoing ball along x [m/s] (a flatter drive is not asked for).
         aim_tolerance_m: landing error at which the boundary solve stops [m].
         max_iterations: boundary-solve iterations [-].
-        flight_dt_s: RK4 step of the outgoing flight [s] (0.05 s, the physics model's largest, lands
-            within 10 um of 2 ms steps).
+        flight_dt_s: RK4 step of the outgoing flight [s] (0.1 s: over 300 random returns the landing
+            lies within 0.07 mm, the net crossing height within 0.4 mm, of 2 ms steps).
         max_flight_s: longest outgoing flight considered [s].
     """
 
@@ -57,7 +56,7 @@ class RacketModel:
     max_out_speed_mps: float = 12.0
     aim_tolerance_m: float = 0.01
     max_iterations: int = 10
-    flight_dt_s: float = 0.05
+    flight_dt_s: float = 0.1
     max_flight_s: float = 1.5
 
     def __post_init__(self) -> None:
@@ -211,9 +210,9 @@ def fly(
     horizon_s: float | None = None,
 ) -> Shot:  # fmt: skip
     """Fly an outgoing ball (no bounce) for up to `horizon_s` [s] (default `max_flight_s`) in RK4 steps
-    of `cfg.dt_s` and report where it first crosses the net plane (x = 0, going up in x) and first
+    of `model.flight_dt_s` and report where it first crosses the net plane (x = 0, going up in x) and first
     comes down to z = r, both interpolated between steps by the cubic Hermite curve of the states."""
-    dt, r = cfg.dt_s, cfg.ball_radius_m
+    dt, r = model.flight_dt_s, cfg.ball_radius_m
     c = (cfg.k_drag, cfg.k_viscous, cfg.k_magnus, cfg.gravity_mps2)
     s = [*_vec(pos), *_vec(vel), *_vec(spin)]
     net_z, landing, flight = math.nan, np.full(2, np.nan), math.nan
@@ -302,7 +301,6 @@ def aim(
             f"aim: the hit point ({pos[0]:.2f} m) and the target ({target[0]:.2f} m) must lie on either "
             "side of the net"
         )
-    fcfg = dataclasses.replace(cfg, dt_s=m.flight_dt_s)
     z_net = NET_HEIGHT_M + m.net_margin_m + cfg.ball_radius_m
     virt = np.array([target[0], target[1], z_net]) if guess is None else np.array(guess, dtype=np.float64)
     w_out = np.asarray(w_in, dtype=np.float64)
@@ -313,7 +311,7 @@ def aim(
         n, v_r = racket_for(v_in, w_in, v_out, m, cfg)
         _, w_out = impact(v_in, w_in, n, v_r, m, cfg)
         horizon = min(m.max_flight_s, 1.5 * (target[0] - pos[0]) / max(v_out[0], 1e-3) + 0.1)
-        shot = fly(pos, v_out, w_out, m, fcfg, horizon)
+        shot = fly(pos, v_out, w_out, m, cfg, horizon)
         if not np.all(np.isfinite(shot.landing)) or math.isnan(shot.net_z):
             raise PlanningError(f"aim: the return from {np.round(pos, 3).tolist()} m never lands")
         clearance = shot.net_z - cfg.ball_radius_m - NET_HEIGHT_M

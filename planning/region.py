@@ -11,7 +11,18 @@ seed configuration for the IK: the one of least joint travel from the ready pose
 at full speed (max_j |q_j - q_ready,j| / dq_max,j [s]), with that travel time and the seed's margin
 to the joint limits [rad].
 
-Building takes about two seconds for the default 400 000 samples; the result is cached as a `.npz`
+That sample's blade may face anywhere within `max_normal_angle_rad` of +x, so it is then refined
+(`refine_seeds`): the racket IK (`planning.ik.RacketIK`, its posture pulled toward the ready pose)
+puts the racket centre at the cell's centre with the blade normal of a typical return,
+`seed_normal`, starting from the sample, else from a neighbour cell's refined seed (cells taken in
+order of travel, so the refinement spreads outward from the ready pose). A refined seed is a few
+centimetres and a few degrees from a real hit pose, so the planner's IK from it converges in a few
+steps; the cells the IK does not reach keep the sample. The sample is kept beside the refined seed
+(`sampled`): a second IK start, for hit poses the refined seed's posture cannot reach. Travel times
+and margins are those of the final seeds, so the planner's reach estimates are those of poses it
+would really swing to.
+
+Building takes about ten seconds for the default 400 000 samples; the result is cached as a `.npz`
 under the user's cache directory ($XDG_CACHE_HOME or ~/.cache, `ttbot/planning/`), keyed by a hash
 of the robot's URDF, limits, base pose and the region's settings.
 """
@@ -47,6 +58,9 @@ class RegionConfig:
         joint_margin_rad: sampled configurations keep this far from every position limit [rad].
         fill_holes: fill the cells the sampling missed inside the reached volume (morphological closing).
         ready_spread_rad: standard deviation of the half of the samples drawn around the ready pose [rad].
+        refine_seeds: refine each cell's seed to the cell centre and `seed_normal` (module docstring).
+        seed_normal: blade normal of the refined seeds, world frame [-] (normalised): toward the
+            opponent, 12 degrees up, the mean normal of the planning bench's returns to (0.9, 0) m.
     """
 
     samples: int = 400_000
@@ -59,9 +73,14 @@ class RegionConfig:
     joint_margin_rad: float = 0.05
     fill_holes: bool = True
     ready_spread_rad: float = 0.7
+    refine_seeds: bool = True
+    seed_normal: tuple[float, float, float] = (0.978, 0.0, 0.208)
 
     def __post_init__(self) -> None:
         check_positive(self, "cell_m", "max_normal_angle_rad")
+        n = np.asarray(self.seed_normal, dtype=np.float64)
+        check(n.shape == (3,) and bool(np.all(np.isfinite(n))) and float(n @ n) > 0, self, "seed_normal",
+              "a non-zero (x, y, z)", self.seed_normal)  # fmt: skip
         check(self.samples >= 1000, self, "samples", ">= 1000", self.samples)
         check_range(self, "max_normal_angle_rad", 0.05, 3.1416)
         check_range(self, "joint_margin_rad", 0.0, 0.5)
@@ -82,6 +101,8 @@ class HittingRegion:
         occupied: (X, Y, Z) bool. seeds: (X, Y, Z, nq) seed configurations [rad] (NaN where empty).
         travel_s: (X, Y, Z) travel time of the seed from the ready pose at full speed [s] (inf if empty).
         margin: (X, Y, Z) seed's smallest distance to a joint limit [rad] (0 if empty).
+        sampled: (X, Y, Z, nq) the cell's sampled configuration the seed was refined from [rad] (the
+            seeds themselves when they were not refined).
     """
 
     def __init__(
@@ -92,6 +113,7 @@ class HittingRegion:
         seeds: FloatArray,
         travel_s: FloatArray,
         margin: FloatArray,
+        sampled: FloatArray | None = None,
     ) -> None:
         self.lo = np.array(lo, dtype=np.float64)
         self.cell = float(cell)
@@ -99,7 +121,8 @@ class HittingRegion:
         self.seeds = np.array(seeds, dtype=np.float64)
         self.travel_s = np.array(travel_s, dtype=np.float64)
         self.margin = np.array(margin, dtype=np.float64)
-        for a in (self.lo, self.occupied, self.seeds, self.travel_s, self.margin):
+        self.sampled = self.seeds if sampled is None else np.array(sampled, dtype=np.float64)
+        for a in (self.lo, self.occupied, self.seeds, self.travel_s, self.margin, self.sampled):
             a.setflags(write=False)
         self.shape = self.occupied.shape
 
@@ -148,7 +171,7 @@ def _key(spec: RobotSpec, config: RegionConfig) -> str:
     for a in (spec.q_min, spec.q_max, spec.dq_max, spec.q_ready, spec.base_pose):
         h.update(np.ascontiguousarray(a).tobytes())
     h.update(repr(sorted(asdict(config).items())).encode())
-    h.update(b"region-v1")
+    h.update(b"region-v3")
     return h.hexdigest()[:16]
 
 
@@ -206,7 +229,49 @@ def compute_region(spec: RobotSpec, config: RegionConfig | None = None) -> Hitti
     marg[cells] = margin[first]
     if cfg.fill_holes:
         occupied, seeds, travel_s, marg = _close(occupied, seeds, travel_s, marg)
-    return HittingRegion(lo, cell, occupied, seeds, travel_s, marg)
+    sampled = seeds
+    if cfg.refine_seeds:
+        seeds = _refine(spec, cfg, lo, occupied, sampled, travel_s)
+        travel_s = np.where(occupied, np.max(np.abs(seeds - spec.q_ready) / spec.dq_max, axis=-1), np.inf)
+        marg = np.where(occupied, np.min(np.minimum(seeds - spec.q_min, spec.q_max - seeds), axis=-1), 0.0)
+    return HittingRegion(lo, cell, occupied, seeds, travel_s, marg, sampled)
+
+
+_NEIGHBOURS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
+
+
+def _refine(
+    spec: RobotSpec, cfg: RegionConfig, lo: FloatArray, occupied: NDArray[np.bool_], seeds: FloatArray,
+    travel_s: FloatArray,
+) -> FloatArray:  # fmt: skip
+    """Seeds refined to each cell's centre and `cfg.seed_normal` (see the module docstring)."""
+    from planning.ik import RacketIK
+
+    ik = RacketIK(spec)
+    normal = np.asarray(cfg.seed_normal, dtype=np.float64)
+    out = seeds.copy()
+    done = np.zeros(occupied.shape, dtype=bool)
+    cells = np.argwhere(occupied)
+    cells = cells[np.argsort(travel_s[tuple(cells.T)], kind="stable")]
+    shape = np.array(occupied.shape)
+    for first in (True, False):  # the samples, then the cells left from refined neighbours
+        for cell in cells:
+            i, j, k = cell
+            if done[i, j, k]:
+                continue
+            starts = [seeds[i, j, k]] if first else []
+            if not first:
+                for d in _NEIGHBOURS:
+                    a, b, c = cell + d
+                    if np.all((cell + d >= 0) & (cell + d < shape)) and done[a, b, c]:
+                        starts.append(out[a, b, c])
+            centre = lo + (cell + 0.5) * cfg.cell_m
+            for q in starts[:3]:
+                sol = ik.solve_pose(centre, normal, q)
+                if sol.reached:
+                    out[i, j, k], done[i, j, k] = sol.q, True
+                    break
+    return out
 
 
 def _close(
@@ -237,8 +302,9 @@ def hitting_region(
         try:
             with np.load(path) as f:
                 return HittingRegion(
-                    f["lo"], float(f["cell"]), f["occupied"], f["seeds"], f["travel_s"], f["margin"]
-                )
+                    f["lo"], float(f["cell"]), f["occupied"], f["seeds"], f["travel_s"], f["margin"],
+                    f["sampled"],
+                )  # fmt: skip
         except (OSError, KeyError, ValueError):
             pass  # a damaged cache file is recomputed
     region = compute_region(spec, cfg)
@@ -252,6 +318,7 @@ def hitting_region(
                 cell=region.cell,
                 occupied=region.occupied,
                 seeds=region.seeds,
+                sampled=region.sampled,
                 travel_s=region.travel_s,
                 margin=region.margin,
             )
