@@ -1,29 +1,40 @@
 """`ttbot` commands of the planning family: `ttbot bench plan`.
 
 The benchmark: balls from `sim.launcher.launch(distribution, n, seed)` fly alone in the MuJoCo
-world (`sim.flight.fly`); their positions, with Gaussian noise (`--obs-noise-m`), are fed at the
-rig's trigger rate to the prediction's filter (`prediction.estimator.BallEstimator`) while the
-ball is in view of both cameras of the rig's first pair (`--rig`, default the bundled one) and
-the filter's estimate and covariance, rolled forward by the flight and bounce model
-(`prediction.physics.rollout`), make the `BallPrediction` the planner sees, as the predictor's
-"physics" mode gives it. The first plan is made where the closed loop makes it: at the first
-prediction the predictor publishes (its `init_points`-th observation in view) plus the perception
-latency (`sim.trial.LatencyModel`, 10 ms); `--lead-s` plans that long before the ball reaches the
-hitting plane (`--hit-plane-x`) instead. `HitPlanner.plan` then plans from the ready pose.
-`lead_s_median` is the median time from that first plan to its planned contact.
+world (`sim.flight.fly`); their positions, with Gaussian noise (`--obs-noise-m`, each ball its own
+noise stream), are fed at the rig's trigger rate to the prediction's filter
+(`prediction.estimator.BallEstimator`) while the ball is in view of both cameras of the rig's first
+pair (`--rig`, default the bundled one), and the filter's estimate and covariance, rolled forward by
+the flight and bounce model (`prediction.physics.rollout`), make the `BallPrediction` the planner
+sees, as the predictor's "physics" mode gives it. Plans are made where the closed loop makes them:
 
-Figures: plan wall time (p50, p99) [ms], and the process CPU time of the same calls (the machine may
-be shared: CPU time leaves out the waits for other processes); `reachable_rate`, balls the hitting
-region says can be met; `feasible_rate`, plans found for those; the open-loop aim: the true MuJoCo
-ball at the planned hit time meets the planned racket (normal, velocity) under the planner's impact
-model, flies under the physics model to the table, and `aim_error_m_median` is the distance of that
-landing to the target; `contact_offset_m_median`, the distance of the true ball from the planned
-contact point; `replan_ms_p50`, a second plan 5 ms later from the first plan's commanded state;
-`late_aim_error_m_median`, the aim of a re-plan from observations up to 0.1 s before contact or the
-ball leaving the view (after
-the bounce, from the commanded state: what re-planning at 200 Hz reaches before it commits); and
-`safety_layer_rejections`, plans `robots.safety.SafetyLayer.check` rejected (each plan is checked
-again by the safety layer itself, timed apart as `safety_check_ms_p50`).
+* the first plan, from the ready pose at rest, at the first prediction the predictor publishes (its
+  `init_points`-th observation in view) plus the perception latency (`sim.trial.LatencyModel`,
+  10 ms); `--lead-s` plans that long before the ball reaches the hitting plane (`--hit-plane-x`)
+  instead. When it finds no swing, the planner tries again from the ready pose at each next
+  prediction, as the loop does, until one is found or the ball is past;
+* then a re-plan at every prediction from the running plan's commanded state, until contact.
+
+Figures:
+
+* `plan_ms_p50`, `plan_ms_p99`: wall time of each ball's first plan [ms], and the process CPU time
+  of the same calls (`plan_cpu_ms_*`: the machine may be shared, CPU time leaves out the waits for
+  other processes); `retry_ms_p50`, the plans from the ready pose after a first that found no swing;
+  `replan_ms_*`, the re-plans, and `replans`, their outcomes; `stage_ms_mean`, the first plans' time
+  by stage;
+* `reachable_rate`: balls the hitting region says can be met, at the first prediction;
+* `feasible_rate`: of those, the balls for which a plan from the ready pose was found
+  (`feasible_later` of them not at the first prediction but at a later one); `failures` counts why
+  the others failed (the last try's reason);
+* the open-loop aim of the executed (last) plan: the true MuJoCo ball at the planned hit time meets
+  the planned racket (normal, velocity) under the planner's impact model and flies under the physics
+  model to the table; `aim_error_m_median` is the distance of that landing to the target,
+  `contact_offset_m_median` the true ball's distance from the planned contact point, and
+  `first_plan_*` the same for the first plan found;
+* `lead_s_median`: from that first plan to its planned contact [s];
+* `safety_layer_rejections`: plans `robots.safety.SafetyLayer.check` rejected (the first and the
+  executed plan of each ball are checked again by the safety layer itself, timed as
+  `safety_check_ms_p50`).
 """
 
 from __future__ import annotations
@@ -92,41 +103,30 @@ def _visible_from(flight: Any, rig: Any, dt: float) -> tuple[float, float]:
 
 
 class _Observer:
-    """The predictor's "physics" mode on one flight: noisy observations of `flight` every `dt` [s]
-    while it is in view (`t_from` to `t_until` [s]) fed to the filter; `predict(t)` feeds those up to
-    `t` and returns the `BallPrediction` the predictor would publish then (None before a track)."""
+    """The predictor in its "physics" mode (`prediction.predictor.Predictor`) on one flight: noisy
+    observations of `flight` every `dt` [s] while it is in view (`t_from` to `t_until` [s]);
+    `predict(t)` feeds those up to `t` and returns the `BallPrediction` the predictor publishes then
+    (None before a track, or when no new observation came)."""
 
     def __init__(
         self, flight: Any, noise: float, rng: np.random.Generator, t_from: float, t_until: float, dt: float
     ) -> None:
-        from prediction.estimator import BallEstimator
+        from prediction.predictor import Predictor, PredictorConfig
 
         self.flight, self.noise, self.rng = flight, noise, rng
         self.t_until, self.dt = t_until, dt
-        self.est = BallEstimator()
+        self.predictor = Predictor(PredictorConfig(mode="physics"))
         self.next_t = t_from
 
     def predict(self, t: float) -> Any:
-        from prediction.physics import rollout
-        from prediction.types import BallPrediction, BallState
-
         cov = np.eye(3) * self.noise**2
         fed = False
         while self.next_t <= min(t, self.t_until) + 1e-9:
             xyz = _interp(self.flight.times, self.flight.pos, self.next_t)
-            self.est.update(self.next_t, xyz + self.rng.normal(0.0, self.noise, 3), cov)
+            self.predictor.observe(self.next_t, xyz + self.rng.normal(0.0, self.noise, 3), cov)
             self.next_t += self.dt
             fed = True
-        e = self.est.estimate()
-        if e is None or not fed:
-            return None
-        r = rollout(e.pos, e.vel, e.spin, duration_s=0.8)
-        return BallPrediction(
-            t=e.t, seq=0, state=BallState(t=e.t, pos=e.pos, vel=e.vel, spin=e.spin), cov=e.cov,
-            times=e.t + r.times, samples=r.pos[0], sample_vel=r.vel[0],
-            bounce_t=e.t + float(r.bounce_t[0]), bounce_pos=r.bounce_pos[0], crossing_t=math.nan,
-            crossing_pos=np.full(3, np.nan), model="physics", version="physics-1",
-        )  # fmt: skip
+        return self.predictor.predict() if fed else None
 
 
 def _aim(
@@ -189,7 +189,8 @@ def _bench_plan(args: argparse.Namespace) -> int:
     first_off: list[float] = []
     replan_reasons: dict[str, int] = {}
     n_tried: list[int] = []
-    n_reach = n_feasible = 0
+    n_reach = n_feasible = later = 0
+    retry_ms: list[float] = []
     for i, ball in enumerate(balls):
         flight = fly(ball, duration_s=1.6, sample_dt_s=0.002, stop_at="dead")
         tb = flight.first_bounce_t
@@ -208,6 +209,7 @@ def _bench_plan(args: argparse.Namespace) -> int:
         planner.reset()
         running: Any = None
         first: Any = None
+        attempts, last_fail, reach = 0, None, False
         for t in np.arange(t_first, seen_until + 1e-9, frame_dt):
             pred = obs.predict(float(t))
             if pred is None:
@@ -220,27 +222,30 @@ def _bench_plan(args: argparse.Namespace) -> int:
             else:
                 q, dq, ddq = running.trajectory.sample(t_plan)
             state = JointState(t=t_plan, names=spec.joint_names, q=q, dq=dq, ddq=ddq)
-            if first is None:
-                n_reach += bool(
+            if first is None and attempts == 0:  # reachability as the region saw it at the first prediction
+                reach = bool(
                     candidates(pred, t_plan, spec.q_ready, spec.dq_max, planner.region, planner.config.hit)[0]
                 )
+                n_reach += reach
             tic, cpu = time.perf_counter(), time.process_time()
             res = planner.plan(pred, state, target)
             ms, cpu_ms = 1e3 * (time.perf_counter() - tic), 1e3 * (time.process_time() - cpu)
-            if first is None:  # the first plan, from the ready pose
-                first = res
-                plan_ms.append(ms)
-                plan_cpu_ms.append(cpu_ms)
-                for k, v in res.diagnostics.timings_ms.items():
-                    stages.setdefault(k, []).append(v)
-                n_tried.append(len(res.diagnostics.tried) + (1 if res.ok else 0))
+            if first is None:  # a plan from the ready pose: the first, or the next after one that failed
+                attempts += 1
+                if attempts == 1:
+                    plan_ms.append(ms)
+                    plan_cpu_ms.append(cpu_ms)
+                    for k, v in res.diagnostics.timings_ms.items():
+                        stages.setdefault(k, []).append(v)
+                    n_tried.append(len(res.diagnostics.tried) + (1 if res.ok else 0))
+                else:
+                    retry_ms.append(ms)
                 if not res.ok:
-                    key = res.diagnostics.reason
-                    if args.verbose:
-                        print(key, res.diagnostics.tried)
-                    reasons[key] = reasons.get(key, 0) + 1
-                    break
-                n_feasible += 1
+                    last_fail = res
+                    continue
+                first = res
+                n_feasible += reach
+                later += reach and attempts > 1
                 leads.append(res.diagnostics.hit_t - t_plan)
             else:
                 replan_ms.append(ms)
@@ -248,6 +253,11 @@ def _bench_plan(args: argparse.Namespace) -> int:
             if res.ok:
                 running = res
         if running is None:
+            if last_fail is not None:
+                key = last_fail.diagnostics.reason
+                if args.verbose:
+                    print(key, last_fail.diagnostics.tried)
+                reasons[key] = reasons.get(key, 0) + 1
             continue
         for plan in (first, running):  # the first plan and the one executed, checked by the layer
             tic = time.perf_counter()
@@ -281,6 +291,8 @@ def _bench_plan(args: argparse.Namespace) -> int:
         "lead_s_median": _pct(leads, 50),
         "reachable_rate": n_reach / len(balls),
         "feasible_rate": (n_feasible / n_reach) if n_reach else None,
+        "feasible_later": later,
+        "retry_ms_p50": _pct(retry_ms, 50),
         "aim_error_m_median": _pct(aim_err, 50),
         "aim_error_m_p90": _pct(aim_err, 90),
         "contact_offset_m_median": _pct(offsets, 50),
