@@ -63,7 +63,9 @@ class IKConfig:
         posture_weight: mu, pull toward the reference posture [-].
         posture_step_rad: largest null-space posture step per iteration [rad] (keeps its second-order
             effect on the pose small).
-        posture_iterations: iterations with the posture term; the rest converge on the pose alone [-].
+        posture_iterations: iterations with the posture term; the rest converge on the pose alone [-]
+            (0 for the planner, whose seeds carry the posture: 3 took 0.3 ms more a plan for the same
+            feasibility and aim; the hitting region refines its seeds with 3).
         damping: lam, Levenberg-Marquardt damping [-].
         normal_weight: w_n relative to w_p = 1 [m^2/rad^2].
         velocity_fraction: f, share of the speed limits the hit velocity may use [-].
@@ -81,7 +83,7 @@ class IKConfig:
     clearance_m: float = 0.01
     posture_weight: float = 1e-2
     posture_step_rad: float = 0.05
-    posture_iterations: int = 3
+    posture_iterations: int = 0
     damping: float = 1e-6
     normal_weight: float = 0.2
     velocity_fraction: float = 0.95

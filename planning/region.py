@@ -171,6 +171,10 @@ def _key(spec: RobotSpec, config: RegionConfig) -> str:
     for a in (spec.q_min, spec.q_max, spec.dq_max, spec.q_ready, spec.base_pose):
         h.update(np.ascontiguousarray(a).tobytes())
     h.update(repr(sorted(asdict(config).items())).encode())
+    if config.refine_seeds:
+        from planning.ik import IKConfig
+
+        h.update(repr(IKConfig(posture_iterations=REFINE_POSTURE_ITERATIONS)).encode())
     h.update(b"region-v3")
     return h.hexdigest()[:16]
 
@@ -237,6 +241,7 @@ def compute_region(spec: RobotSpec, config: RegionConfig | None = None) -> Hitti
     return HittingRegion(lo, cell, occupied, seeds, travel_s, marg, sampled)
 
 
+REFINE_POSTURE_ITERATIONS = 3  # the refinement's IK pulls the free rotation toward the ready pose
 _NEIGHBOURS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
 
 
@@ -245,9 +250,9 @@ def _refine(
     travel_s: FloatArray,
 ) -> FloatArray:  # fmt: skip
     """Seeds refined to each cell's centre and `cfg.seed_normal` (see the module docstring)."""
-    from planning.ik import RacketIK
+    from planning.ik import IKConfig, RacketIK
 
-    ik = RacketIK(spec)
+    ik = RacketIK(spec, IKConfig(posture_iterations=REFINE_POSTURE_ITERATIONS))
     normal = np.asarray(cfg.seed_normal, dtype=np.float64)
     out = seeds.copy()
     done = np.zeros(occupied.shape, dtype=bool)

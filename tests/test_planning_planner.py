@@ -154,7 +154,7 @@ def test_a_swing_a_little_too_slow_is_tried_again_still_accelerating_at_contact(
     hit point too slow and falls back to another."""
     from planning.config import HitPlannerConfig
 
-    ball = predict(np.array([-0.015, -0.307, 0.204]), np.array([-6.465, -1.078, -1.871]))
+    ball = predict(np.array([-0.015, 0.227, 0.204]), np.array([-6.855, 1.443, -1.987]))
     res = HitPlanner(SPEC).plan(ball, ready(), TARGET)
     assert res.ok and any("still accelerates at contact" in m for m in res.diagnostics.tried)
     SafetyLayer(SPEC).check(res.trajectory, ready())  # type: ignore[arg-type]
