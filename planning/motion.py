@@ -20,6 +20,7 @@ The phases:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -141,8 +142,11 @@ def to_rest(spec: RobotSpec, q_from: FloatArray, q_to: FloatArray, limit_fractio
 
 
 def _grid(duration: float, dt: float) -> FloatArray:
-    k = max(1, int(np.ceil(duration / dt - 1e-9)))
-    return np.linspace(0.0, duration, k + 1)
+    """Times 0 to `duration` [s] in equal steps of at most `dt` [s] (both ends included)."""
+    k = max(1, math.ceil(duration / dt - 1e-9))
+    g = np.arange(k + 1) * (duration / k)
+    g[-1] = duration
+    return g
 
 
 def _sample(trajs: list[object], grids: list[FloatArray]) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -153,38 +157,34 @@ def _sample(trajs: list[object], grids: list[FloatArray]) -> tuple[FloatArray, F
     starts: p = p_i + v_i d + a_i d^2 / 2 + j_i d^3 / 6 (d the time into the phase), evaluated for all
     times of all trajectories at once; after the last phase a joint keeps its final state's motion.
     A profile with a braking pre-phase (a start beyond the limits) is sampled by Ruckig's `at_time`."""
-    blocks: list[tuple[FloatArray, ...]] = []  # per trajectory: starts, jerk, acc, vel, pos, (n, 8) each
+    prs = []  # the profiles of every joint of every trajectory, in order: row k n + j
     for traj in trajs:
         profiles = traj.profiles  # type: ignore[attr-defined]
         if len(profiles) != 1 or any(pr.brake.duration > 0 for pr in profiles[0]):
             each = [_sample_at_time(tr, g) for tr, g in zip(trajs, grids, strict=True)]
             return tuple(np.concatenate([o[k] for o in each]) for k in range(3))  # type: ignore[return-value]
-        prs = profiles[0]
-        zeros = np.zeros((len(prs), 1))
-        starts = np.concatenate([zeros, np.cumsum([pr.t for pr in prs], axis=1)], axis=1)
-        jerk = np.concatenate([np.array([pr.j for pr in prs]), zeros], axis=1)
-        blocks.append((starts, jerk, *(np.array([getattr(pr, f) for pr in prs]) for f in ("a", "v", "p"))))
-    starts, jerk, acc, vel, pos = (np.concatenate([blk[k] for blk in blocks]) for k in range(5))  # (R, 8)
-    n = len(blocks[0][0])
-    # the phase of each time in its joint's profile: one search over all rows' start times laid end to
-    # end, row r shifted by r times a span longer than any profile and time
-    span = float(starts[:, -1].max()) + max(float(np.abs(g).max()) for g in grids) + 1.0
-    rows = np.concatenate([np.repeat(np.arange(k * n, (k + 1) * n), g.size) for k, g in enumerate(grids)])
-    t = np.concatenate([np.tile(g, n) for g in grids])  # row-major: each row's times together
-    flat = np.searchsorted((starts + span * np.arange(len(starts))[:, None]).ravel(), t + span * rows,
-                           side="right")  # fmt: skip
+        prs.extend(profiles[0])
+    n = len(prs) // len(trajs)
+    # per row: 7 phase durations, 7 jerks, and (a, v, p) at the 7 phase starts and the end, in one array
+    table = np.array([pr.t + pr.j + pr.a + pr.v + pr.p for pr in prs])  # (R, 38)
+    starts = np.zeros((len(prs), 8))
+    np.cumsum(table[:, :7], axis=1, out=starts[:, 1:])
+    jerk = np.zeros((len(prs), 8))
+    jerk[:, :7] = table[:, 7:14]
+    acc, vel, pos = table[:, 14:22], table[:, 22:30], table[:, 30:38]
+    # every (time, joint) at once: t (T, 1) the times from their trajectory's start, rows (T, n)
+    t = np.concatenate(grids)[:, None]
+    rows = np.repeat(np.arange(0, len(prs), n), [g.size for g in grids])[:, None] + np.arange(n)
+    # the phase of each: one search over all rows' start times laid end to end, row r shifted by r
+    # times a span longer than any profile and time
+    span = float(starts[:, -1].max()) + float(np.abs(t).max()) + 1.0
+    flat = np.searchsorted(
+        (starts + span * np.arange(len(prs))[:, None]).ravel(), t + span * rows, side="right"
+    )
     i = np.clip(flat - 1 - 8 * rows, 0, 7)
     d = t - starts[rows, i]
     j, a, v, p = jerk[rows, i], acc[rows, i], vel[rows, i], pos[rows, i]
-    q, dq, ddq = p + d * (v + d * (a / 2 + d * j / 6)), v + d * (a + d * j / 2), a + d * j
-    # back to (time, joint) per trajectory, stacked
-    out: list[list[FloatArray]] = []
-    k0 = 0
-    for g in grids:
-        m = g.size * n
-        out.append([x[k0 : k0 + m].reshape(n, g.size).T for x in (q, dq, ddq)])
-        k0 += m
-    return tuple(np.concatenate([o[k] for o in out]) for k in range(3))  # type: ignore[return-value]
+    return p + d * (v + d * (a / 2 + d * j / 6)), v + d * (a + d * j / 2), a + d * j
 
 
 def _sample_at_time(traj: object, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
