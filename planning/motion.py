@@ -144,7 +144,7 @@ def to_rest(spec: RobotSpec, q_from: FloatArray, q_to: FloatArray, limit_fractio
 def _grid(duration: float, dt: float) -> FloatArray:
     """Times 0 to `duration` [s] in equal steps of at most `dt` [s] (both ends included)."""
     k = max(1, math.ceil(duration / dt - 1e-9))
-    g = np.arange(k + 1) * (duration / k)
+    g: FloatArray = np.arange(k + 1, dtype=np.float64) * (duration / k)
     g[-1] = duration
     return g
 
