@@ -12,6 +12,7 @@ each plan it emits (and, when configured, the safety layer itself as well).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -48,15 +49,18 @@ _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 class BatchKinematics:
     """Forward kinematics of many configurations at once, from a Pinocchio model's joint placements,
     axes and frame placements (revolute and prismatic joints): o_M_j = o_M_parent(j) jointPlacement_j
-    M_j(q_j), with Rodrigues' formula R = I + sin(q) K + (1 - cos(q)) K^2 for a revolute joint of
-    axis a (K = [a]x), so that R_pl R(q) = [1, sin q, 1 - cos q] . [R_pl, R_pl K, R_pl K^2]: one
-    product for every joint's local rotation at every time, then one batched product per joint down
-    the chain. Numpy over the batch instead of one Pinocchio call per configuration; the tests check
-    it against Pinocchio."""
+    M_j(q_j) as 4 x 4 homogeneous transforms. For a revolute joint of axis a (K = [a]x), Rodrigues'
+    formula R = I + sin(q) K + (1 - cos(q)) K^2 makes jointPlacement_j M_j(q) = [1, sin q, 1 - cos q]
+    . [P, P K', P K'^2] (P the placement, K' = K padded to 4 x 4); a prismatic joint's is
+    [1, q, 0] . [P, P T_a, 0], T_a the translation along a. So one product gives every joint's local
+    transform at every time, then one batched product per joint runs down the chain. Numpy over the
+    batch instead of one Pinocchio call per configuration; the tests check it against Pinocchio."""
 
     def __init__(self, model: Any) -> None:
-        self._joints: list[tuple[int, FloatArray, FloatArray, bool, int]] = []
-        mats: list[FloatArray] = []  # per joint (3, 9): R_pl, R_pl K, R_pl K^2 flattened
+        self._parents: list[int] = []
+        mats: list[FloatArray] = []  # per joint (3, 16): the three 4 x 4 terms, flattened
+        revolute: list[bool] = []
+        iq: list[int] = []
         for j in range(1, model.njoints):
             jm = model.joints[j]
             kind = jm.shortname()
@@ -67,62 +71,58 @@ class BatchKinematics:
             else:
                 raise PlanningError(f"batch kinematics: joint type {kind} is not supported")
             prismatic = "Prismatic" in kind or kind[-2] == "P"
-            pl = model.jointPlacements[j]
-            r_pl = pl.rotation.copy()
-            k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-            # a prismatic joint's rotation is R_pl alone: coefficients (1, 0, 0) on zero matrices
-            kk = np.zeros((3, 3)) if prismatic else r_pl @ k
-            mats.append(np.stack([r_pl, kk, (kk @ k) if not prismatic else kk]).reshape(3, 9))
-            parent, p_pl = int(model.parents[j]), pl.translation.copy()
-            self._joints.append((parent, p_pl, r_pl @ axis, prismatic, jm.idx_q))
-        self._mats = np.stack(mats)  # (J, 3, 9)
-        self._iq = np.array([iq for *_, iq in self._joints])
-        self._revolute = np.array([not pr for _, _, _, pr, _ in self._joints])
+            pl = np.eye(4)
+            pl[:3, :3], pl[:3, 3] = model.jointPlacements[j].rotation, model.jointPlacements[j].translation
+            k = np.zeros((4, 4))
+            if prismatic:  # d/dq of the translation along the axis; no second-order term
+                k[:3, 3] = axis
+                terms = [pl, pl @ k, np.zeros((4, 4))]
+            else:
+                k[:3, :3] = [[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]]
+                terms = [pl, pl @ k, pl @ k @ k]
+            mats.append(np.stack(terms).reshape(3, 16))
+            self._parents.append(int(model.parents[j]))
+            revolute.append(not prismatic)
+            iq.append(jm.idx_q)
+        self._mats = np.stack(mats)  # (J, 3, 16)
+        self._iq = np.array(iq)
+        self._revolute = np.array(revolute)
         self._model = model
         self._frames: dict[int, tuple[int, FloatArray, FloatArray]] = {}
 
-    def joints(self, qs: FloatArray) -> tuple[list[FloatArray], list[FloatArray]]:
-        """Rotations (T, 3, 3) and positions (T, 3) of every joint (index 0: the universe)."""
+    def joints(self, qs: FloatArray) -> list[FloatArray]:
+        """Placements (T, 4, 4) of every joint in the world (index 0: the universe, None)."""
         qs = np.atleast_2d(qs)
         t = qs.shape[0]
         q = qs[:, self._iq]  # (T, J)
         coef = np.empty((t, q.shape[1], 1, 3))
         coef[..., 0, 0] = 1.0
-        coef[..., 0, 1] = np.sin(q) * self._revolute
-        coef[..., 0, 2] = (1.0 - np.cos(q)) * self._revolute
-        local = (coef @ self._mats).reshape(t, -1, 3, 3)  # (T, J, 3, 3): R_pl R(q_j)
-        rots: list[FloatArray] = [np.broadcast_to(np.eye(3), (t, 3, 3))]
-        poss: list[FloatArray] = [np.zeros((t, 3))]
-        for i, (parent, p_pl, axis_par, prismatic, _) in enumerate(self._joints):
-            r_par, p_par = rots[parent], poss[parent]
-            if parent == 0:
-                r, p = local[:, i], np.broadcast_to(p_pl, (t, 3))
-            else:
-                r, p = r_par @ local[:, i], p_par + r_par @ p_pl
-            if prismatic:  # the slide along the axis, in the parent's frame rotated by R_pl
-                p = p + (r_par @ axis_par) * q[:, i, None]
-            rots.append(r)
-            poss.append(p)
-        return rots, poss
+        coef[..., 0, 1] = np.where(self._revolute, np.sin(q), q)
+        coef[..., 0, 2] = np.where(self._revolute, 1.0 - np.cos(q), 0.0)
+        local = (coef @ self._mats).reshape(t, -1, 4, 4)  # (T, J, 4, 4): jointPlacement_j M_j(q_j)
+        out: list[Any] = [None]
+        for i, parent in enumerate(self._parents):
+            out.append(local[:, i] if parent == 0 else out[parent] @ local[:, i])
+        return out
 
     def frame(
-        self, rots: list[FloatArray], poss: list[FloatArray], frame_id: int, rotation: bool = False
+        self, placements: list[FloatArray], frame_id: int, rotation: bool = False
     ) -> tuple[FloatArray | None, FloatArray]:
         """Rotation (T, 3, 3) (None unless `rotation`) and position (T, 3) of a frame, from the joints'
         placements `joints` returned."""
         j, r_f, p_f = self._frame_placement(frame_id)
-        r = rots[j]
-        p = poss[j] + r @ p_f
-        return (r @ r_f if rotation else None), p
+        m = placements[j]
+        return (m[:, :3, :3] @ r_f if rotation else None), (m @ p_f)[:, :3]
 
     def _frame_placement(self, frame_id: int) -> tuple[int, FloatArray, FloatArray]:
-        """A frame's parent joint and placement in it (rotation, translation), read from the model once."""
+        """A frame's parent joint and placement in it (rotation, homogeneous translation (x, y, z, 1)),
+        read from the model once."""
         if frame_id not in self._frames:
             f = self._model.frames[frame_id]
             self._frames[frame_id] = (
                 int(f.parentJoint),
                 f.placement.rotation.copy(),
-                f.placement.translation.copy(),
+                np.append(f.placement.translation, 1.0),
             )
         return self._frames[frame_id]
 
@@ -154,15 +154,11 @@ class ClearanceCheck:
         """Sphere centres (len(qs), N, 3) [m], in the order of `SafetyLayer.spheres`."""
         nf = len(self._frames)
         mids = [(a, b) for a, b in ((0, 1), (2, 3)) if b < nf]
-        rots, poss = self._fk.joints(qs)
-        links = np.stack([self._fk.frame(rots, poss, fid)[1] for fid, _ in self._frames], axis=1)
-        rc, pc = self._fk.frame(rots, poss, self._racket, rotation=True)
+        placements = self._fk.joints(qs)
+        links = np.stack([self._fk.frame(placements, fid)[1] for fid, _ in self._frames], axis=1)
+        rc, pc = self._fk.frame(placements, self._racket, rotation=True)
         assert rc is not None
-        rim = (
-            pc[:, None, :]
-            + self._rim[None, :, :1] * rc[:, None, :, 0]
-            + self._rim[None, :, 1:] * rc[:, None, :, 1]
-        )
+        rim = pc[:, None, :] + self._rim @ rc[:, :, :2].transpose(0, 2, 1)  # offsets along the blade axes
         parts = [links] + [0.5 * (links[:, a : a + 1] + links[:, b : b + 1]) for a, b in mids] + [rim]
         return np.concatenate(parts, axis=1)
 
@@ -171,20 +167,25 @@ class ClearanceCheck:
         s, c = self.spec, self.config
         if traj.names != s.joint_names:
             raise PlanningError(f"trajectory joints {traj.names} are not the robot's {s.joint_names}")
-        if not (
-            np.all(np.isfinite(traj.q)) and np.all(np.isfinite(traj.dq)) and np.all(np.isfinite(traj.ddq))
-        ):
+        # a NaN or an infinity makes the sum non-finite (and would pass every comparison below)
+        if not math.isfinite(float(traj.q.sum()) + float(traj.dq.sum()) + float(traj.ddq.sum())):
             raise PlanningError("trajectory has non-finite samples")
         tol, rel = c.position_tolerance, 1.0 + c.limit_tolerance
-        for bad, what in (
-            (traj.q < s.q_min - tol, "below its lower position limit"),
-            (traj.q > s.q_max + tol, "above its upper position limit"),
-            (np.abs(traj.dq) > s.dq_max * rel, "over its speed limit"),
-            (np.abs(traj.ddq) > s.ddq_max * rel, "over its acceleration limit"),
-        ):
-            if np.any(bad):
-                i, j = np.argwhere(bad)[0]
-                raise PlanningError(f"{s.joint_names[j]} is {what} at t = {traj.times[i]:.3f} s")
+        if not (
+            (traj.q >= s.q_min - tol).all()
+            and (traj.q <= s.q_max + tol).all()
+            and (np.abs(traj.dq) <= s.dq_max * rel).all()
+            and (np.abs(traj.ddq) <= s.ddq_max * rel).all()
+        ):  # which rule, where: looked for only when one is broken
+            for bad, what in (
+                (traj.q < s.q_min - tol, "below its lower position limit"),
+                (traj.q > s.q_max + tol, "above its upper position limit"),
+                (np.abs(traj.dq) > s.dq_max * rel, "over its speed limit"),
+                (np.abs(traj.ddq) > s.ddq_max * rel, "over its acceleration limit"),
+            ):
+                if np.any(bad):
+                    i, j = np.argwhere(bad)[0]
+                    raise PlanningError(f"{s.joint_names[j]} is {what} at t = {traj.times[i]:.3f} s")
         if state is not None:
             if traj.t_end < state.t:
                 raise PlanningError("trajectory ends before now")
