@@ -255,38 +255,43 @@ class RacketIK:
         ep_norm, theta = math.inf, math.inf
         history: list[float] = []
         it = 0
+        nx, ny, nz = n_star.tolist()
+        w_n = math.sqrt(c.normal_weight)
+        task = np.empty((6, s.nq))  # rows J_v, then sqrt(w_n) P_z J_w
+        err_t = np.empty(6)  # e_p, then sqrt(w_n) e_n
         for it in range(1, c.max_iterations + 1):
             p, rot, jac, pts, jz, low_z = self._kinematics(q)
             ep = target - p
             z = rot[:, 2]
-            axis = np.array([z[1] * n_star[2] - z[2] * n_star[1], z[2] * n_star[0] - z[0] * n_star[2],
-                             z[0] * n_star[1] - z[1] * n_star[0]])  # fmt: skip
-            sin_t = math.sqrt(float(axis @ axis))
-            theta = math.atan2(sin_t, float(z @ n_star))
+            zx, zy, zz = z.tolist()
+            ax, ay, az = zy * nz - zz * ny, zz * nx - zx * nz, zx * ny - zy * nx  # z x n*
+            sin_t = math.sqrt(ax * ax + ay * ay + az * az)
+            theta = math.atan2(sin_t, zx * nx + zy * ny + zz * nz)
             ep_norm = math.sqrt(float(ep @ ep))
             if ep_norm < tol_p and theta < tol_n:
                 break
-            # past the posture steps a Gauss-Newton step at least halves the error in two; when it
+            # a Gauss-Newton step (past the posture steps) at least halves the error in two; when it
             # does not, the linearised constraints keep the pose out of reach (the steps oscillate)
             err = ep_norm / tol_p + theta / tol_n
             if it > c.posture_iterations + 2 and err > 0.5 * history[-2]:
                 break
             history.append(err)
-            en = axis * (theta / sin_t) if sin_t > 1e-12 else np.zeros(3)
-            jv = jac[:3]
-            jn = jac[3:] - np.outer(z, z @ jac[3:])
+            f = w_n * theta / sin_t if sin_t > 1e-12 else 0.0
+            err_t[:3], err_t[3:] = ep, (ax * f, ay * f, az * f)
+            task[:3] = jac[:3]
+            task[3:] = w_n * (jac[3:] - np.outer(z, z @ jac[3:]))
+            # Sugihara's (2011) Levenberg-Marquardt damping: the squared error plus a floor
+            lam = c.damping + 0.5 * (ep_norm**2 + c.normal_weight * theta**2)
+            hess = task.T @ task + lam * self._time_weight
+            grad = -(task.T @ err_t)
             # the posture pull acts in the task's null space (J N = 0), so it does not bias the pose
-            mu, d_post = 0.0, np.zeros(s.nq)
             if it <= c.posture_iterations:  # then converge on the pose alone
-                jt = np.vstack([jv, rot[:, :2].T @ jac[3:]])
+                jt = np.vstack([jac[:3], rot[:, :2].T @ jac[3:]])
                 g = ref - q
                 d_post = g - jt.T @ np.linalg.solve(jt @ jt.T + self._eye5e9, jt @ g)
                 d_post *= min(1.0, c.posture_step_rad / max(float(np.max(np.abs(d_post))), 1e-12))
-                mu = c.posture_weight
-            # Sugihara's (2011) Levenberg-Marquardt damping: the squared error plus a floor
-            lam = c.damping + 0.5 * (ep_norm**2 + c.normal_weight * theta**2)
-            hess = jv.T @ jv + c.normal_weight * (jn.T @ jn) + mu * self._eye + lam * self._time_weight
-            grad = -(jv.T @ ep + c.normal_weight * (jn.T @ en) + mu * d_post)
+                hess += c.posture_weight * self._eye
+                grad -= c.posture_weight * d_post
             a = self._a
             a[s.nq :] = jz
             low = np.where(jz.any(axis=1), low_z - pts[:, 2], -np.inf)
