@@ -163,6 +163,7 @@ def candidates(
     ci, cj, ck = ci[ok], cj[ok], ck[ok]
     idx, pos, margin = idx[ok], pos[ok], region.margin[ci, cj, ck]
     seeds, sampled = region.seeds[ci, cj, ck], region.sampled[ci, cj, ck]
+    refined = np.any(seeds != sampled, axis=1)
     t = prediction.times[idx]
     reach = np.max(np.abs(seeds - q_now) / dq_max, axis=1) + c.accel_time_s
     slack = (t - t_now) - reach
@@ -197,7 +198,7 @@ def candidates(
                 terms={name: float(v[k]) for name, v in terms.items()},
                 slack_s=float(slack[k]),
                 sigma_m=float(sigma[k]),
-                alt_seed=None if np.array_equal(sampled[k], seeds[k]) else sampled[k].copy(),
+                alt_seed=sampled[k].copy() if refined[k] else None,
             )
         )
         if len(out) >= c.max_candidates:

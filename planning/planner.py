@@ -78,17 +78,17 @@ def _check_inputs(prediction: BallPrediction, state: JointState) -> None:
             f"prediction: times {prediction.times.shape}, samples {prediction.samples.shape} and sample_vel "
             f"{prediction.sample_vel.shape} must be (K,), (K, 3), (K, 3) with K >= 2"
         )
+    # an array holds a NaN or an infinity exactly when its sum is not finite (the values are far
+    # from overflowing)
     for name in ("times", "samples", "sample_vel", "cov"):
-        if not np.all(np.isfinite(getattr(prediction, name))):
+        if not math.isfinite(float(np.sum(getattr(prediction, name)))):
             raise PlanningError(f"prediction.{name} is not finite")
     s = prediction.state
-    if not (np.all(np.isfinite(s.pos)) and np.all(np.isfinite(s.vel)) and np.all(np.isfinite(s.spin))):
+    if not math.isfinite(float(np.sum(s.pos)) + float(np.sum(s.vel)) + float(np.sum(s.spin))):
         raise PlanningError("prediction.state is not finite")
     if prediction.cov.shape != (9, 9):
         raise PlanningError(f"prediction.cov has shape {prediction.cov.shape}, expected (9, 9)")
-    if not (
-        np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.dq)) and np.all(np.isfinite(state.ddq))
-    ):
+    if not math.isfinite(float(np.sum(state.q)) + float(np.sum(state.dq)) + float(np.sum(state.ddq))):
         raise PlanningError("joint state is not finite")
 
 
