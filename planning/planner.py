@@ -12,8 +12,9 @@ One `plan` call:
       the time to the hit;
    b. the racket state that lands the ball on the target (`planning.racket.aim`, warm-started from
       the last solve), and the racket pose for its normal (`RacketIK.solve_pose`, seeded by the
-      previous hit, the arm's configuration or the region's cell); from rest, the fastest motion to
-      that pose must fit the time to the hit;
+      previous hit, the arm's configuration mid-swing, then the region cell's refined seed and its
+      sampled configuration); from rest, the fastest motion to that pose must fit the time to the
+      hit;
    c. the hit joint velocity (`RacketIK.solve_velocity`),
    d. the Ruckig swing to the hit state at the hit time, follow-through and return
       (`planning.motion.swing`; a hit too soon for the fastest swing fails here; one a little too
