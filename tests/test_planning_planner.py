@@ -148,17 +148,27 @@ def test_a_plan_is_kept_while_the_prediction_agrees_and_replanned_when_it_moves(
 
 
 def test_a_swing_a_little_too_slow_is_tried_again_still_accelerating_at_contact() -> None:
-    """A wide, late ball: at the best hit point the configured swing is a little too slow; the planner
-    tries it again still accelerating at contact by the whole limit and sends that (the safety layer
-    accepts it), where a planner without the second try (and without the higher return) finds that
-    hit point too slow and falls back to another."""
+    """Wide, late balls: at the best hit point of one of them the configured swing is a little too
+    slow; the planner tries it again still accelerating at contact by the whole limit and sends that
+    (the safety layer accepts it), where a planner without the second try (and without the higher
+    return) finds that hit point too slow. The balls are a fixed grid, searched for the first such one
+    (which one it is moves with any change to the planner; that one exists is the point)."""
     from planning.config import HitPlannerConfig
 
-    ball = predict(np.array([-0.015, 0.227, 0.204]), np.array([-6.855, 1.443, -1.987]))
-    res = HitPlanner(SPEC).plan(ball, ready(), TARGET)
-    assert res.ok and any("still accelerates at contact" in m for m in res.diagnostics.tried)
-    SafetyLayer(SPEC).check(res.trajectory, ready())  # type: ignore[arg-type]
     plain = HitPlanner(SPEC, HitPlannerConfig(fast_hit_acceleration_fraction=None, slow_net_margin_m=None))
+    found = None
+    for y in np.linspace(-0.6, 0.6, 9):
+        for vy in (-1.4, -0.7, 0.0, 0.7, 1.4):
+            ball = predict(np.array([-0.015, y, 0.204]), np.array([-6.8, vy, -2.0]))
+            res = HitPlanner(SPEC).plan(ball, ready(), TARGET)
+            if res.ok and any("still accelerates at contact" in m for m in res.diagnostics.tried):
+                found = (ball, res)
+                break
+        if found:
+            break
+    assert found is not None, "no ball of the grid needed the second try"
+    ball, res = found
+    SafetyLayer(SPEC).check(res.trajectory, ready())  # type: ignore[arg-type]
     other = plain.plan(ball, ready(), TARGET)
     best = f"t={res.diagnostics.hit_t:.3f}: too slow"
     assert any(m.startswith(best) for m in other.diagnostics.tried)
