@@ -146,13 +146,6 @@ class HittingRegion:
             return None
         return self.seeds[i, j, k].copy()
 
-    def lookup(self, points: object) -> tuple[NDArray[np.bool_], FloatArray, FloatArray]:
-        """For points (N, 3) [m]: reachable (N,), seed travel from ready (N,) [s], seed margin (N,) [rad]."""
-        idx, inside = self.index(points)
-        i, j, k = idx[:, 0], idx[:, 1], idx[:, 2]
-        ok = inside & self.occupied[i, j, k]
-        return ok, np.where(ok, self.travel_s[i, j, k], np.inf), np.where(ok, self.margin[i, j, k], 0.0)
-
     @property
     def bounds(self) -> tuple[FloatArray, FloatArray]:
         """Smallest box (lo, hi) [m] holding every occupied cell."""
@@ -216,8 +209,7 @@ def compute_region(spec: RobotSpec, config: RegionConfig | None = None) -> Hitti
         & np.all((idx >= 0) & (idx < np.array(shape)), axis=1)
     )
     qs, idx = qs[keep], idx[keep]
-    travel = np.max(np.abs(qs - spec.q_ready) / spec.dq_max, axis=1)
-    margin = np.min(np.minimum(qs - spec.q_min, spec.q_max - qs), axis=1)
+    travel, margin = _travel_and_margin(spec, qs)
     flat = np.ravel_multi_index(idx.T, shape)
     # per cell, the sample of least travel: sort by (cell, travel) and take each cell's first
     order = np.lexsort((travel, flat))
@@ -236,9 +228,16 @@ def compute_region(spec: RobotSpec, config: RegionConfig | None = None) -> Hitti
     sampled = seeds
     if cfg.refine_seeds:
         seeds = _refine(spec, cfg, lo, occupied, sampled, travel_s)
-        travel_s = np.where(occupied, np.max(np.abs(seeds - spec.q_ready) / spec.dq_max, axis=-1), np.inf)
-        marg = np.where(occupied, np.min(np.minimum(seeds - spec.q_min, spec.q_max - seeds), axis=-1), 0.0)
+        travel, margin = _travel_and_margin(spec, seeds)
+        travel_s, marg = np.where(occupied, travel, np.inf), np.where(occupied, margin, 0.0)
     return HittingRegion(lo, cell, occupied, seeds, travel_s, marg, sampled)
+
+
+def _travel_and_margin(spec: RobotSpec, qs: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Per configuration (..., nq): the travel from the ready pose at full speed [s] and the smallest
+    margin to a joint limit [rad]."""
+    travel = np.max(np.abs(qs - spec.q_ready) / spec.dq_max, axis=-1)
+    return travel, np.min(np.minimum(qs - spec.q_min, spec.q_max - qs), axis=-1)
 
 
 REFINE_POSTURE_ITERATIONS = 3  # the refinement's IK pulls the free rotation toward the ready pose
@@ -264,12 +263,11 @@ def _refine(
             i, j, k = cell
             if done[i, j, k]:
                 continue
-            starts = [seeds[i, j, k]] if first else []
-            if not first:
-                for d in _NEIGHBOURS:
-                    a, b, c = cell + d
-                    if np.all((cell + d >= 0) & (cell + d < shape)) and done[a, b, c]:
-                        starts.append(out[a, b, c])
+            if first:
+                starts = [seeds[i, j, k]]
+            else:
+                near = [cell + d for d in _NEIGHBOURS]
+                starts = [out[tuple(n)] for n in near if np.all((n >= 0) & (n < shape)) and done[tuple(n)]]
             centre = lo + (cell + 0.5) * cfg.cell_m
             for q in starts[:3]:
                 sol = ik.solve_pose(centre, normal, q)
