@@ -171,21 +171,15 @@ class ClearanceCheck:
         if not math.isfinite(float(traj.q.sum()) + float(traj.dq.sum()) + float(traj.ddq.sum())):
             raise PlanningError("trajectory has non-finite samples")
         tol, rel = c.position_tolerance, 1.0 + c.limit_tolerance
-        if not (
-            (traj.q >= s.q_min - tol).all()
-            and (traj.q <= s.q_max + tol).all()
-            and (np.abs(traj.dq) <= s.dq_max * rel).all()
-            and (np.abs(traj.ddq) <= s.ddq_max * rel).all()
-        ):  # which rule, where: looked for only when one is broken
-            for bad, what in (
-                (traj.q < s.q_min - tol, "below its lower position limit"),
-                (traj.q > s.q_max + tol, "above its upper position limit"),
-                (np.abs(traj.dq) > s.dq_max * rel, "over its speed limit"),
-                (np.abs(traj.ddq) > s.ddq_max * rel, "over its acceleration limit"),
-            ):
-                if np.any(bad):
-                    i, j = np.argwhere(bad)[0]
-                    raise PlanningError(f"{s.joint_names[j]} is {what} at t = {traj.times[i]:.3f} s")
+        for bad, what in (
+            (traj.q < s.q_min - tol, "below its lower position limit"),
+            (traj.q > s.q_max + tol, "above its upper position limit"),
+            (np.abs(traj.dq) > s.dq_max * rel, "over its speed limit"),
+            (np.abs(traj.ddq) > s.ddq_max * rel, "over its acceleration limit"),
+        ):
+            if bad.any():
+                i, j = np.argwhere(bad)[0]
+                raise PlanningError(f"{s.joint_names[j]} is {what} at t = {traj.times[i]:.3f} s")
         if state is not None:
             if traj.t_end < state.t:
                 raise PlanningError("trajectory ends before now")
