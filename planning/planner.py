@@ -111,8 +111,13 @@ class HitPlanner:
         self._aim_warm: dict[float, tuple[FloatArray, FloatArray]] = {}
         self._last_q_hit: tuple[FloatArray, FloatArray] | None = None  # (racket pos, q_hit)
         self._robot_bounce_t: float | None = None  # the ball's bounce on the robot's half, once predicted
-        # the return models a candidate is tried with: the configured one, then the higher, slower one
+        # what a candidate is tried with: the swing's acceleration at contact as configured, then the
+        # faster one; the return as configured, then the higher, slower one
         c = self.config
+        self._accels = [c.hit_acceleration_fraction]
+        fast = c.fast_hit_acceleration_fraction
+        if fast is not None and fast > c.hit_acceleration_fraction:
+            self._accels.append(fast)
         self._models = [c.racket]
         if c.slow_net_margin_m is not None and c.slow_net_margin_m > c.racket.net_margin_m:
             self._models.append(dataclasses.replace(c.racket, net_margin_m=c.slow_net_margin_m))
@@ -239,7 +244,7 @@ class HitPlanner:
         # a cheap first test (20 us of Ruckig): from rest, the fastest motion to rest at the region
         # cell's seed must fit the time to the hit (`precheck_factor` allows for a swing that arrives
         # moving, which may be quicker). Skipped mid-swing (stopping is what takes time then) and when
-        # the candidate's own travel estimate leaves a clear margin; `_stroke` tests the hit pose so
+        # the candidate's own travel estimate leaves a clear margin; `_stroke` tests the hit pose too
         at_rest = bool(np.all(np.abs(dq0) <= 0.05 * self.spec.dq_max))
         sure = cand.slack_s > 0.1 * (cand.t - t0)
         fastest = (
@@ -269,11 +274,7 @@ class HitPlanner:
         # the swing as configured; when it is a little too slow, again still accelerating at contact by
         # more of the limit (`_stroke`); when still too slow, or the racket too fast, a higher, slower
         # return (less racket speed, so less joint speed to reach), if configured
-        fast = cfg.fast_hit_acceleration_fraction
-        accels = [cfg.hit_acceleration_fraction]
-        if fast is not None and fast > cfg.hit_acceleration_fraction:
-            accels.append(fast)
-        models = self._models
+        accels, models = self._accels, self._models
         for k, model in enumerate(models):
             tries = accels if k == 0 else accels[-1:]  # a raised return at the fastest swing
             try:

@@ -2,11 +2,11 @@
 
 The benchmark: balls from `sim.launcher.launch(distribution, n, seed)` fly alone in the MuJoCo
 world (`sim.flight.fly`); their positions, with Gaussian noise (`--obs-noise-m`, each ball its own
-noise stream), are fed at the rig's trigger rate to the prediction's filter
-(`prediction.estimator.BallEstimator`) while the ball is in view of both cameras of the rig's first
-pair (`--rig`, default the bundled one), and the filter's estimate and covariance, rolled forward by
-the flight and bounce model (`prediction.physics.rollout`), make the `BallPrediction` the planner
-sees, as the predictor's "physics" mode gives it. Plans are made where the closed loop makes them:
+noise stream), are fed at the rig's trigger rate to the predictor (`prediction.predictor.Predictor`
+in its "physics" mode: the filter's estimate and covariance rolled forward by the flight and bounce
+model) while the ball is in view of both cameras of the rig's first pair (`--rig`, default the
+bundled one); its `BallPrediction`s are what the planner sees. Plans are made where the closed loop
+makes them:
 
 * the first plan, from the ready pose at rest, at the first prediction the predictor publishes (its
   `init_points`-th observation in view) plus the perception latency (`sim.trial.LatencyModel`,
