@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from prediction.physics import DEFAULT, PhysicsConfig
-from prediction.single import rk4_one
+from prediction.single import flight_constants, rk4_one
 from prediction.table import BALL_RADIUS_M, GRAVITY_MPS2, NET_HEIGHT_M
 from ttbot.config import check, check_positive, check_range
 from ttbot.errors import PlanningError
@@ -213,7 +213,7 @@ def fly(
     of `model.flight_dt_s` and report where it first crosses the net plane (x = 0, going up in x) and first
     comes down to z = r, both interpolated between steps by the cubic Hermite curve of the states."""
     dt, r = model.flight_dt_s, cfg.ball_radius_m
-    c = (cfg.k_drag, cfg.k_viscous, cfg.k_magnus, cfg.gravity_mps2)
+    c = flight_constants(cfg)
     s = [*_vec(pos), *_vec(vel), *_vec(spin)]
     net_z, landing, flight = math.nan, np.full(2, np.nan), math.nan
     for i in range(int(math.ceil((horizon_s or model.max_flight_s) / dt - 1e-9))):

@@ -4,8 +4,9 @@ State x = (p [m], v [m/s], w [rad/s]) in the world frame, covariance P (9x9). Be
 the mean follows `physics.step_one` (RK4 flight, table bounce); the covariance follows
 F P F^T + Q with F = I + A dt + (A dt)^2 / 2, A the Jacobian of the flight ODE,
 
-    d(dv/dt)/dv = -k_d (|v| I + v v^T / |v|) - k_v I + k_m [w]x,   d(dv/dt)/dw = -k_m [v]x,
+    d(dv/dt)/dv = -k_d (|v| I + v v^T / |v|) - k_v I + k [w]x,   d(dv/dt)/dw = -k [v]x,
 
+(k the Magnus gain at the current spin ratio, plus the terms of its own slope: `_lift_jacobians`)
 and, at a bounce, the bounce map's Jacobian (finite differences) with extra velocity and spin noise
 (the table's restitution and friction are uncertain). Q is the discrete white-noise acceleration
 model (Bar-Shalom, Li, Kirubarajan 2001, sec. 6.3.2) plus a spin random walk. Spin is observable
@@ -55,6 +56,9 @@ class EstimatorConfig:
         max_gap_s: a longer gap between observations resets the track [s].
         history: saved filter states for out-of-order observations [-].
         max_step_s: the longest single prediction step [s].
+        time_noise_s: standard deviation of the observations' timestamps [s]: a stamp off by dt moves
+            the observation by v dt along the path, so sigma_t^2 v v^T is added to its covariance
+            (software timestamps of a real rig jitter by milliseconds).
         dead_z_m: the ball is dead below this height [m] (the table surface is z = 0).
         dead_x_m: the ball is dead behind this x [m] (behind the robot).
         physics: the flight and bounce model.
@@ -74,6 +78,7 @@ class EstimatorConfig:
     max_gap_s: float = 0.1
     history: int = 40
     max_step_s: float = 0.01
+    time_noise_s: float = 0.0
     dead_z_m: float = -0.25
     dead_x_m: float = -3.5
     physics: PhysicsConfig = DEFAULT
@@ -93,6 +98,7 @@ class EstimatorConfig:
             "max_gap_s",
             "max_step_s",
         )
+        check_range(self, "time_noise_s", 0.0, 0.05)
         check_range(self, "init_points", 3, 20)
         check_range(self, "max_rejects", 1, 1000)
         check_range(self, "history", 2, 10_000)
@@ -115,6 +121,26 @@ class _Saved(NamedTuple):
     r: FloatArray
     x: FloatArray
     p: FloatArray
+
+
+def _lift_jacobians(
+    v: FloatArray, w: FloatArray, speed: float, ph: PhysicsConfig
+) -> tuple[FloatArray, FloatArray]:
+    """Jacobians (3x3) of the lift a_L = k (w x v) on v and w, k = k_m / (1 + alpha |w| / |v|) (alpha = r S_sat^-1):
+
+    da_L/dv = k [w]x + (w x v) dk/dv^T,   dk/dv = k^2 alpha |w| / (k_m |v|^3) v,
+    da_L/dw = -k [v]x + (w x v) dk/dw^T,  dk/dw = -k^2 alpha / (k_m |v| |w|) w.
+    """
+    spin = float(np.linalg.norm(w))
+    k = ph.magnus_gain(speed, spin)
+    ja_v, ja_w = k * _skew(w), -k * _skew(v)
+    alpha = ph.ball_radius_m * ph.lift_saturation
+    if alpha and speed > 1e-9 and spin > 1e-9 and ph.k_magnus > 0:
+        lift = np.cross(w, v)
+        c = k * k * alpha / ph.k_magnus
+        ja_v = ja_v + np.outer(lift, c * spin / speed**3 * v)
+        ja_w = ja_w - np.outer(lift, c / (speed * spin) * w)
+    return ja_v, ja_w
 
 
 def _skew(a: FloatArray) -> FloatArray:
@@ -254,8 +280,9 @@ class BallEstimator:
             a = np.zeros((9, 9))
             a[0:3, 3:6] = np.eye(3)
             jv = -ph.k_drag * (speed * np.eye(3) + (np.outer(v, v) / speed if speed > 1e-9 else 0.0))
-            a[3:6, 3:6] = jv - ph.k_viscous * np.eye(3) + ph.k_magnus * _skew(w)
-            a[3:6, 6:9] = -ph.k_magnus * _skew(v)
+            ja_v, ja_w = _lift_jacobians(v, w, speed, ph)
+            a[3:6, 3:6] = jv - ph.k_viscous * np.eye(3) + ja_v
+            a[3:6, 6:9] = ja_w
             a[6:9, 6:9] = -ph.k_spin_decay * np.eye(3)
             ah = a * h
             f = np.eye(9) + ah + 0.5 * ah @ ah
@@ -287,6 +314,9 @@ class BallEstimator:
         assert self._x is not None
         x, p, bounced = self._propagate(self._x, self._p, t - self._t)
         y = z - x[0:3]
+        if self.config.time_noise_s:  # a stamp off by dt puts the ball v dt along its path
+            v = x[3:6]
+            r = r + self.config.time_noise_s**2 * np.outer(v, v)
         s = p[0:3, 0:3] + r
         s_inv = np.linalg.inv(s)
         d2 = float(y @ s_inv @ y)

@@ -3,18 +3,19 @@
 Flight (world frame, SI):
 
     dp/dt = v
-    dv/dt = -g e_z - k_d |v| v - k_v v + k_m (w x v)
+    dv/dt = -g e_z - k_d |v| v - k_v v + k(S) (w x v)
     dw/dt = -k_w w
 
-with k_d = C_D rho pi r^2 / (2 m) (quadratic drag), k_v = 6 pi mu r / m (Stokes drag),
-k_m = C_M rho (4/3 pi r^3) / m (Magnus lift) and k_w = 8 pi mu r^3 / I (viscous spin decay).
-These are the forces of MuJoCo's ellipsoid fluid model for a sphere (MuJoCo documentation,
-"Fluid forces"): its blunt-drag coefficient 0.235 is C_D / 2, i.e. C_D = 0.47, inside the published
-0.45-0.55 for a table-tennis ball (e.g. Nakashima et al. 2010, Sony AI's physics code uses 0.5);
-its Magnus coefficient 1.0 minus the sphere's added-mass coupling 0.5 gives C_M = 0.5 (the net lift
-coefficient measured from `mujoco.mj_forward` accelerations in tests/test_prediction_physics.py).
-Google DeepMind's system-identified parameters: rho = 1.225 kg/m^3, mu = 1.8e-5 Pa s,
-fluidcoef "0.235 0.25 0.0 1.0 1.0", I = 7.2e-7 kg m^2 (a hollow shell, 2/3 m r^2).
+with k_d = C_D rho pi r^2 / (2 m) (quadratic drag), k_v = 6 pi mu r / m (Stokes drag) and the
+Magnus lift of a lift coefficient that rises with the spin ratio S = r |w| / |v| and saturates,
+
+    C_L(S) = c S / (1 + c S / C_max),   lift force 1/2 rho pi r^2 C_L |v|^2 (w x v) / (|w| |v|),
+
+i.e. k(S) = k_m / (1 + S c / C_max) with k_m = rho pi r^3 c / (2 m): a linear Magnus term k_m (w x v)
+is the special case C_max = inf. The spin decays at the rate k_w. The coefficients are identified
+from recorded flights (`prediction.identify`, `ttbot identify`); the shipped ones and their card are
+in prediction/models/. Published ranges as a sanity check: C_D 0.40-0.55 (Nakashima et al. 2010;
+Sony AI's physics code uses 0.5), C_L 0.1-0.3 at the spin ratios of play.
 
 Topspin on a ball flying toward the robot (-x) is w_y < 0; the Magnus force w x v then points down.
 
@@ -79,7 +80,11 @@ def cross(a: FloatArray, b: FloatArray) -> FloatArray:
 def acceleration(vel: FloatArray, spin: FloatArray, cfg: PhysicsConfig = DEFAULT) -> FloatArray:
     """Linear acceleration [m/s^2] of balls with velocity `vel` [m/s] and spin `spin` [rad/s], (N, 3)."""
     speed = np.sqrt(np.einsum("ij,ij->i", vel, vel))[:, None]
-    acc = -(cfg.k_drag * speed + cfg.k_viscous) * vel + cfg.k_magnus * cross(spin, vel)
+    gain = cfg.k_magnus
+    if cfg.lift_saturation:
+        spin_ratio = cfg.ball_radius_m * np.sqrt(np.einsum("ij,ij->i", spin, spin))[:, None]
+        gain = cfg.k_magnus / (1.0 + cfg.lift_saturation * spin_ratio / np.maximum(speed, 1e-9))
+    acc = -(cfg.k_drag * speed + cfg.k_viscous) * vel + gain * cross(spin, vel)
     acc[:, 2] -= cfg.gravity_mps2
     return acc
 
@@ -115,7 +120,7 @@ def bounce(vel: FloatArray, spin: FloatArray, cfg: PhysicsConfig = DEFAULT) -> t
     normal impulse J_n = m (1 + e) |v_z|; the contact point slips at u = v_t - r (w x e_z); friction
     gives a tangential impulse J_t = -m min(s |u|, mu (1 + e) |v_z|) u/|u| (s = `slip_gain`: MuJoCo's
     regularised soft-contact friction removes a share of the slip, Coulomb's mu caps it), so that
-    v_t' = v_t + J_t / m and w' = w - r (e_z x J_t) / I.
+    v_t' = v_t + J_t / m and w' = w - c r (e_z x J_t) / I (c = `bounce_spin_coupling`, 1 for a rigid ball).
     """
     r, m, inertia = cfg.ball_radius_m, cfg.ball_mass_kg, cfg.ball_inertia_kgm2
     vz = vel[:, 2]
@@ -131,7 +136,7 @@ def bounce(vel: FloatArray, spin: FloatArray, cfg: PhysicsConfig = DEFAULT) -> t
     dv = -dv_mag[:, None] * direction
     new_vel = vel + dv
     new_vel[:, 2] = -e * vz
-    new_spin = spin - (r * m / inertia) * cross(ez[None], dv)
+    new_spin = spin - (cfg.bounce_spin_coupling * r * m / inertia) * cross(ez[None], dv)
     return new_vel, new_spin
 
 

@@ -18,13 +18,37 @@ FloatArray = NDArray[np.float64]
 
 
 def _acc1(vx: float, vy: float, vz: float, wx: float, wy: float, wz: float, c: tuple) -> tuple:
-    kd, kv, km, g = c
-    f = kd * math.sqrt(vx * vx + vy * vy + vz * vz) + kv
+    kd, kv, km, g, sat = c
+    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+    f = kd * speed + kv
+    if sat:  # saturating lift: k_m / (1 + S / S_sat), with sat = r / S_sat
+        km = km / (1.0 + sat * math.sqrt(wx * wx + wy * wy + wz * wz) / max(speed, 1e-9))
     return (
         -f * vx + km * (wy * vz - wz * vy),
         -f * vy + km * (wz * vx - wx * vz),
         -f * vz + km * (wx * vy - wy * vx) - g,
     )
+
+
+def flight_constants(cfg: PhysicsConfig) -> tuple[float, float, float, float, float]:
+    """The constants `rk4_one` takes: (k_d, k_v, k_m, g, r / S_sat)."""
+    return (
+        cfg.k_drag,
+        cfg.k_viscous,
+        cfg.k_magnus,
+        cfg.gravity_mps2,
+        cfg.ball_radius_m * cfg.lift_saturation,
+    )
+
+
+def air_acceleration(
+    vx: float, vy: float, vz: float, wx: float, wy: float, wz: float, c: tuple
+) -> tuple[float, float, float]:
+    """Aerodynamic acceleration [m/s^2] of one ball (drag, Stokes drag, Magnus lift; gravity left out) at
+    velocity v [m/s] and world-frame spin w [rad/s]; `c` from `flight_constants` (the MuJoCo world applies
+    it as a force every step)."""
+    ax, ay, az = _acc1(vx, vy, vz, wx, wy, wz, c)
+    return ax, ay, az + c[3]
 
 
 def rk4_one(s: list[float], dt: float, c: tuple, kw: float) -> list[float]:
@@ -64,7 +88,7 @@ def step_one(
     [p at the bounce (3), v before (3), w before (3), v after (3), w after (3)] (else []).
     """
     r = cfg.ball_radius_m
-    c = _c or (cfg.k_drag, cfg.k_viscous, cfg.k_magnus, cfg.gravity_mps2)
+    c = _c or flight_constants(cfg)
     kw = cfg.k_spin_decay
     s1 = rk4_one(s, dt, c, kw)
     if not (bounce_on_table and s[2] >= r and s1[2] < r and s[5] < 0):
@@ -95,7 +119,7 @@ def bounce_one(vw: list[float], cfg: PhysicsConfig) -> list[float]:
         return [vx, vy, -e * vz, wx, wy, wz]
     dv = min(cfg.slip_gain * slip, cfg.friction * (1 + e) * abs(vz))
     dvx, dvy = -dv * ux / slip, -dv * uy / slip
-    k = r * cfg.ball_mass_kg / cfg.ball_inertia_kgm2
+    k = cfg.bounce_spin_coupling * r * cfg.ball_mass_kg / cfg.ball_inertia_kgm2
     return [vx + dvx, vy + dvy, -e * vz, wx + k * dvy, wy - k * dvx, wz]  # w - k (e_z x dv)
 
 
@@ -112,7 +136,7 @@ def rollout_one(
 ) -> tuple[FloatArray, ...]:
     """`physics.rollout` for one ball: the fields of a `physics.Rollout` with N = 1, in its order."""
     dt, r = cfg.dt_s, cfg.ball_radius_m
-    c = (cfg.k_drag, cfg.k_viscous, cfg.k_magnus, cfg.gravity_mps2)
+    c = flight_constants(cfg)
     s = [*p.tolist(), *v.tolist(), *w.tolist()]
     out = [s]
     nan = float("nan")

@@ -13,7 +13,7 @@ from prediction.table import BALL_RADIUS_M, NET_HEIGHT_M
 from ttbot.errors import ConfigError, PlanningError
 
 # a vacuum: no drag, no Magnus, no spin decay, so the flight is the parabola of the closed form
-VACUUM = PhysicsConfig(drag_coefficient=0.0, magnus_coefficient=0.0, air_viscosity_pas=0.0)
+VACUUM = PhysicsConfig(drag_coefficient=0.0, lift_slope=0.0, air_viscosity_pas=0.0)
 
 
 def _parabola_landing(p: np.ndarray, v: np.ndarray, g: float = 9.81) -> tuple[np.ndarray, float]:

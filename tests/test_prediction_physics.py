@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import mujoco
@@ -18,7 +19,7 @@ from sim.launcher import launch
 from sim.world import build_world
 from ttbot.errors import ConfigError, PredictionError
 
-NO_AIR = ph.PhysicsConfig(drag_coefficient=0.0, magnus_coefficient=0.0, air_viscosity_pas=0.0)
+NO_AIR = ph.PhysicsConfig(drag_coefficient=0.0, lift_slope=0.0, air_viscosity_pas=0.0, spin_decay_per_s=0.0)
 
 
 def _energy(roll: ph.Rollout, cfg: ph.PhysicsConfig) -> np.ndarray:
@@ -61,8 +62,10 @@ def test_bounce_loses_energy_and_keeps_angular_momentum_about_the_contact():
     v = rng.normal(size=(200, 3)) * 4
     v[:, 2] = -np.abs(v[:, 2]) - 0.5
     w = rng.normal(size=(200, 3)) * 150
-    c = ph.DEFAULT
-    v2, w2 = ph.bounce(v, w)
+    c = replace(
+        ph.DEFAULT, bounce_spin_coupling=1.0
+    )  # a rigid ball (the identified one keeps less spin change)
+    v2, w2 = ph.bounce(v, w, c)
     k_in = 0.5 * c.ball_mass_kg * np.sum(v**2, 1) + 0.5 * c.ball_inertia_kgm2 * np.sum(w**2, 1)
     k_out = 0.5 * c.ball_mass_kg * np.sum(v2**2, 1) + 0.5 * c.ball_inertia_kgm2 * np.sum(w2**2, 1)
     assert np.all(k_out <= k_in + 1e-12)

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from ttbot import __version__
 from ttbot.errors import TTBotError
 
-COMMAND_MODULES = ("sim", "robots", "perception", "prediction", "planning", "trials")
+COMMAND_MODULES = ("sim", "robots", "perception", "prediction", "identify", "planning", "trials")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -4,6 +4,8 @@ Data seeds: training flights use seed 100000 + S and validation flights 200000 +
 --seed S`), both in randomised worlds; `ttbot eval-prediction --seed S` flies seed 900000 + S, so
 held-out flights never share a seed with the training data, in the default world (the one
 `ttbot trials` plays in) or, with `--randomised`, in worlds drawn like the training data's.
+`ttbot eval-prediction --tracks FILE` scores physics and hybrid on recorded tracks instead
+(`prediction.track_eval`).
 """
 
 from __future__ import annotations
@@ -39,17 +41,36 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
     p.add_argument("--cache", default="", help="dataset cache folder (default: the temp dir)")
     p.set_defaults(func=_train)
 
-    p = sub.add_parser("eval-prediction", help="median hit-time error at 100/200/300 ms lead, per predictor")
-    p.add_argument("--n", type=int, default=200, help="held-out flights (default 200)")
-    p.add_argument("--seed", type=int, default=0, help="held-out seed (flies seed 900000 + S)")
-    p.add_argument("--distribution", default="amateur", help="launcher distribution (default amateur)")
+    p = sub.add_parser(
+        "eval-prediction",
+        help="median hit-time error at 100/200/300 ms lead, per predictor (or on recorded tracks: --tracks)",
+    )
+    p.add_argument(
+        "--tracks",
+        default="",
+        metavar="FILE",
+        help="score physics and hybrid on recorded ball tracks (JSON Lines of "
+        '{"t": [...], "pos": [[x, y, z], ...], "spin": [wx, wy, wz]?}) instead of simulated flights: '
+        "error at t + 100/200/300 ms after each observation from the 8th on, and the spin estimate's "
+        "error; --n, --seed, --distribution and --randomised are then ignored",
+    )
+    p.add_argument("--n", type=int, default=200, help="held-out flights (default 200; ignored with --tracks)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="held-out seed (flies seed 900000 + S; ignored with --tracks)"
+    )
+    p.add_argument(
+        "--distribution",
+        default="amateur",
+        help="launcher distribution (default amateur; ignored with --tracks)",
+    )
     p.add_argument("--weights", default="", help="weights file (default: the shipped ones)")
     p.add_argument(
         "--randomised",
         action="store_true",
-        help="fly in worlds drawn like the training data's (default: the default world of `ttbot trials`)",
+        help="fly in worlds drawn like the training data's (default: the default world of `ttbot trials`; "
+        "ignored with --tracks)",
     )
-    p.add_argument("--json", action="store_true", help="one JSON object")
+    p.add_argument("--json", action="store_true", help="one JSON object (the last line of stdout)")
     p.set_defaults(func=_eval)
 
     p = bench.add_parser("predict", help="per-observation update latency of the predictor, batch 1")
@@ -184,6 +205,8 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
+    if args.tracks:
+        return _eval_tracks(args)
     from prediction import evaluate
     from prediction.predictor import PredictorConfig, load_networks
 
@@ -206,6 +229,51 @@ def _eval(args: argparse.Namespace) -> int:
         print(f"{'lead':>8s} " + " ".join(f"{m:>9s}" for m in summ))
         for lead in evaluate.LEADS_MS:
             print(f"{lead:>5d} ms " + " ".join(f"{summ[m][str(lead)]:9.1f}" for m in summ))
+    return 0
+
+
+def _eval_tracks(args: argparse.Namespace) -> int:
+    from prediction import track_eval
+    from prediction.predictor import PredictorConfig, load_networks
+
+    t0 = time.perf_counter()
+    tracks = track_eval.read_tracks(args.tracks)  # every line validated before anything runs
+    networks, version = load_networks(args.weights)
+    scores = track_eval.score(tracks, networks, PredictorConfig(weights=args.weights))
+    result = {
+        **track_eval.summary(scores, tracks),
+        "networks": version,
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+    if args.json:
+        print(json.dumps(result))
+        return 0
+
+    def mm(v: float | None) -> str:
+        return f"{v:9.1f}" if v is not None else f"{'-':>9s}"
+
+    modes = track_eval.MODES
+    n = result["n"]
+    print(f"{n} recorded track{'s' if n != 1 else ''} from {args.tracks}")
+    print(f"{result['tracks_with_bounce']} with a recorded bounce, {result['tracks_with_spin']} with spin")
+    print(f"networks {version}")
+    print("error at t + lead after each observation from the 8th on [mm], median (p90)")
+    print(f"{'lead':>8s} " + " ".join(f"{m:>19s}" for m in modes) + "  comparisons")
+    for lead in (str(x) for x in track_eval.LEADS_MS):
+        cells = " ".join(f"{mm(result[m][lead])} ({mm(result[m + '_p90'][lead])})" for m in modes)
+        print(f"{lead:>5s} ms {cells}  {result['comparisons'][lead]:11d}")
+    for ph in track_eval.PHASES:
+        print(f"{ph.replace('_', ' ')}, median [mm]")
+        for lead in (str(x) for x in track_eval.LEADS_MS):
+            cells = " ".join(f"{mm(result['phases'][ph][m][lead]):>19s}" for m in modes)
+            print(f"{lead:>5s} ms {cells}  {result['phase_comparisons'][ph][lead]:11d}")
+    spin = result["spin_error_rad_s_median"]
+    if spin is None:
+        print("spin error: no track with a measured spin was compared")
+    else:
+        p90 = result["spin_error_rad_s_p90"]
+        print(f"spin error {spin:.1f} rad/s median, {p90:.1f} p90 ({result['spin_comparisons']} comparisons)")
+    print(f"{result['seconds']} s")
     return 0
 
 

@@ -1,0 +1,297 @@
+"""The predictor scored on recorded ball tracks (`ttbot eval-prediction --tracks FILE`).
+
+A tracks file is JSON Lines, one recorded flight a line, world frame, SI:
+`{"t": [s, ...], "pos": [[x, y, z], ...]}` with an optional `"spin": [wx, wy, wz]` [rad/s] (the
+measured spin, one vector per track; null: not measured); other keys are ignored. Blank lines and
+lines starting with `#` are skipped. Every line is validated before anything runs: a bad line raises
+`InputError` naming the file and the line.
+
+Scoring: each track's positions are fed in order, without noise, to a fresh `Predictor` per mode
+(no covariance: the filter's default observation noise). After each observation from the
+`FIRST_QUERY`-th on, every mode predicts; for each lead whose target time t_now + lead the recording
+still covers, the error is the distance [mm] from the predicted position at that time to the
+recorded one, linearly interpolated between the samples. A comparison is kept only where every mode
+predicted, so the modes are scored on the same comparisons. Each is labelled by the track's recorded
+first bounce (`recorded_bounce_t`): "before" (query and target before it), "across" (query before,
+target at or after it) or "after" (both at or after it). The filter's spin estimate is compared with
+the measured spin after each of those observations before the recorded bounce (the bounce changes the
+spin; a launcher rig measures it before).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from prediction.lstm import DualLSTM
+from prediction.predictor import Predictor, PredictorConfig, load_networks
+from ttbot.errors import InputError
+
+FloatArray = NDArray[np.float64]
+LEADS_MS = (100, 200, 300)
+MODES = ("physics", "hybrid")
+PHASES = ("before_bounce", "across_bounce", "after_bounce")
+FIRST_QUERY = 8  # the first observation (1-based) after which the modes predict
+BOUNCE_MAX_Z_M = 0.06  # a recorded bounce is a local minimum of z below this height [m]
+
+
+def _ro(a: object, shape: tuple[int, ...] | None = None) -> FloatArray:
+    arr = np.array(a, dtype=np.float64, copy=True)
+    if shape is not None:
+        arr = arr.reshape(shape)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class RecordedTrack:
+    """One recorded flight; the arrays are read-only copies.
+
+    Attributes:
+        t: sample times [s] (N,), non-decreasing, N >= 2.
+        pos: ball centres [m] (N, 3).
+        spin: the measured spin [rad/s] (3,), or None where not measured.
+        source_line: the line of the tracks file it was read from (1-based) [-].
+    """
+
+    t: FloatArray
+    pos: FloatArray
+    spin: FloatArray | None
+    source_line: int
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "t", _ro(self.t, (-1,)))
+        object.__setattr__(self, "pos", _ro(self.pos, (-1, 3)))
+        if self.spin is not None:
+            object.__setattr__(self, "spin", _ro(self.spin, (3,)))
+
+    def position_at(self, t: float) -> FloatArray:
+        """The recorded centre at time `t` [s] [m] (3,), linear between samples, held at the ends."""
+        ts = self.t
+        if t <= ts[0]:
+            return np.array(self.pos[0])
+        if t >= ts[-1]:
+            return np.array(self.pos[-1])
+        j = int(np.searchsorted(ts, t, side="right")) - 1  # ts[j] <= t < ts[j + 1]
+        u = (t - ts[j]) / (ts[j + 1] - ts[j])
+        return np.asarray((1.0 - u) * self.pos[j] + u * self.pos[j + 1], dtype=np.float64)
+
+
+def _number(where: str, what: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise InputError(f"{where}: {what} must be a number, got {v!r:.60}")
+    try:
+        f = float(v)
+    except OverflowError:
+        f = math.inf
+    if not math.isfinite(f):
+        raise InputError(f"{where}: {what} is not finite ({v!r:.60})")
+    return f
+
+
+def parse_track(text: str, where: str, line: int) -> RecordedTrack:
+    """One track from one JSON line; `where` ("file:line N") prefixes every error, `line` is N."""
+    try:
+        obj = json.loads(text, parse_constant=float)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{where}: not valid JSON ({exc.msg} at column {exc.colno})") from exc
+    if not isinstance(obj, dict):
+        raise InputError(f"{where}: expected a JSON object, got {type(obj).__name__}")
+    missing = [k for k in ("t", "pos") if k not in obj]
+    if missing:
+        raise InputError(f"{where}: missing key(s) {missing}")
+    t_raw, pos_raw = obj["t"], obj["pos"]
+    if not isinstance(t_raw, list):
+        raise InputError(f"{where}: 't' must be a list of times [s], got {type(t_raw).__name__}")
+    if not isinstance(pos_raw, list):
+        raise InputError(f"{where}: 'pos' must be a list of [x, y, z] [m], got {type(pos_raw).__name__}")
+    t = [_number(where, f"'t' sample {i}", v) for i, v in enumerate(t_raw)]
+    pos = []
+    for i, p in enumerate(pos_raw):
+        if not isinstance(p, list) or len(p) != 3:
+            raise InputError(f"{where}: 'pos' sample {i} must be a list of 3 numbers, got {p!r:.60}")
+        pos.append([_number(where, f"'pos' sample {i}", v) for v in p])
+    if len(t) != len(pos):
+        raise InputError(f"{where}: 't' has {len(t)} samples but 'pos' has {len(pos)}")
+    if len(t) < 2:
+        raise InputError(f"{where}: a track needs at least 2 samples, got {len(t)}")
+    back = next((i for i in range(1, len(t)) if t[i] < t[i - 1]), None)
+    if back is not None:
+        raise InputError(
+            f"{where}: times must be non-decreasing: 't' sample {back} ({t[back]} s) "
+            f"is before sample {back - 1} ({t[back - 1]} s)"
+        )
+    spin_raw = obj.get("spin")
+    spin = None
+    if spin_raw is not None:
+        if not isinstance(spin_raw, list) or len(spin_raw) != 3:
+            raise InputError(f"{where}: 'spin' must be a list of 3 numbers [rad/s], got {spin_raw!r:.60}")
+        spin = np.array([_number(where, "'spin'", v) for v in spin_raw])
+    return RecordedTrack(t=np.array(t), pos=np.array(pos), spin=spin, source_line=line)
+
+
+def read_tracks(path: str | Path) -> list[RecordedTrack]:
+    """All tracks of a tracks file, in order; raises `InputError` (file:line N) on the first bad line."""
+    p = Path(path)
+    try:
+        lines = p.read_text().splitlines()
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read tracks file ({exc.strerror})") from exc
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{p}: not a UTF-8 text file") from exc
+    tracks = [
+        parse_track(line, f"{p}:line {i}", i)
+        for i, line in enumerate(lines, start=1)
+        if line.strip() and not line.lstrip().startswith("#")
+    ]
+    if not tracks:
+        raise InputError(f"{p}: the tracks file holds no tracks")
+    return tracks
+
+
+def recorded_bounce_t(track: RecordedTrack, max_z_m: float = BOUNCE_MAX_Z_M) -> float:
+    """The recorded first bounce [s]: the first local minimum of z below `max_z_m` [m] where z stops
+    falling and starts rising (a run of equal heights at the bottom counts as one minimum, timed at
+    its middle); NaN if the track has none."""
+    z, t = track.pos[:, 2], track.t
+    dz = np.diff(z)
+    moving = np.flatnonzero(dz != 0.0)
+    for a, b in zip(moving[:-1], moving[1:], strict=True):
+        if dz[a] < 0.0 < dz[b] and z[a + 1] < max_z_m:
+            return float(0.5 * (t[a + 1] + t[b]))
+    return math.nan
+
+
+class Scores(NamedTuple):
+    """Per-comparison results of `score` (K position comparisons, M spin comparisons).
+
+    Attributes:
+        track: index of the track in the list scored (K,).
+        t_query: time of the observation after which the modes predicted [s] (K,).
+        lead_ms: lead of the target time after the query [ms] (K,).
+        phase: index into `PHASES` (K,).
+        error_mm: mode -> distance of the predicted from the recorded position [mm] (K,).
+        spin_error_radps: |estimated - measured spin| [rad/s] (M,).
+    """
+
+    track: NDArray[np.int64]
+    t_query: FloatArray
+    lead_ms: NDArray[np.int64]
+    phase: NDArray[np.int64]
+    error_mm: dict[str, FloatArray]
+    spin_error_radps: FloatArray
+
+
+def _phase(t_query: float, t_target: float, t_bounce: float) -> int:
+    """Index into `PHASES` of a comparison from `t_query` to `t_target` [s] (`t_bounce` NaN: no bounce)."""
+    if math.isnan(t_bounce) or t_target < t_bounce:
+        return 0
+    return 1 if t_query < t_bounce else 2
+
+
+def score(
+    tracks: Sequence[RecordedTrack],
+    networks: DualLSTM | None = None,
+    config: PredictorConfig | None = None,
+    modes: Sequence[str] = MODES,
+    leads_ms: Sequence[int] = LEADS_MS,
+) -> Scores:
+    """Score each mode on each track (module docstring).
+
+    Args:
+        tracks: the recorded flights.
+        networks: the dual LSTM for the modes other than "physics" (None: load `config.weights`,
+            or the shipped ones, once).
+        config: the predictors' settings; `mode` is replaced by each mode scored.
+        modes: the modes compared.
+        leads_ms: the leads [ms].
+    """
+    base = config or PredictorConfig()
+    if networks is None and any(m != "physics" for m in modes):
+        networks, _ = load_networks(base.weights, base.lstm)
+    rows: dict[str, list] = {"track": [], "t_query": [], "lead_ms": [], "phase": []}
+    errs: dict[str, list[float]] = {m: [] for m in modes}
+    spin_errs: list[float] = []
+    for k, tr in enumerate(tracks):
+        preds = {
+            m: Predictor(replace(base, mode=m), networks=None if m == "physics" else networks) for m in modes
+        }
+        spin_from = preds.get("physics", next(iter(preds.values())))  # every mode runs the same filter
+        t_bounce, t_end = recorded_bounce_t(tr), float(tr.t[-1])
+        for i in range(len(tr.t)):
+            t_now = float(tr.t[i])
+            for pred in preds.values():
+                pred.observe(t_now, tr.pos[i])
+            if i < FIRST_QUERY - 1:
+                continue
+            est = spin_from.estimator.estimate()
+            if tr.spin is not None and est is not None and not t_now >= t_bounce:  # measured before it
+                spin_errs.append(float(np.linalg.norm(est.spin - tr.spin)))
+            leads = [lead for lead in leads_ms if t_now + lead / 1000.0 <= t_end]
+            if not leads:
+                continue
+            predicted = {m: pred.track(m) for m, pred in preds.items()}
+            if any(p is None for p in predicted.values()):
+                continue
+            for lead in leads:
+                target = t_now + lead / 1000.0
+                truth = tr.position_at(target)
+                for key, v in zip(rows, (k, t_now, lead, _phase(t_now, target, t_bounce)), strict=True):
+                    rows[key].append(v)
+                for m, p in predicted.items():
+                    assert p is not None
+                    errs[m].append(1000.0 * float(np.linalg.norm(p.at(target) - truth)))
+    return Scores(
+        track=np.array(rows["track"], dtype=np.int64),
+        t_query=np.array(rows["t_query"], dtype=np.float64),
+        lead_ms=np.array(rows["lead_ms"], dtype=np.int64),
+        phase=np.array(rows["phase"], dtype=np.int64),
+        error_mm={m: np.array(v, dtype=np.float64) for m, v in errs.items()},
+        spin_error_radps=np.array(spin_errs, dtype=np.float64),
+    )
+
+
+def _stat(v: FloatArray, q: float) -> float | None:
+    return round(float(np.percentile(v, q)), 1) if v.size else None
+
+
+def summary(
+    scores: Scores, tracks: Sequence[RecordedTrack], leads_ms: Sequence[int] = LEADS_MS
+) -> dict[str, Any]:
+    """The figures of `ttbot eval-prediction --tracks --json` for `scores` of `tracks`.
+
+    Medians and 90th percentiles [mm] per mode and lead (keys "100"...), the same medians per phase,
+    the counts, and the spin error's median and 90th percentile [rad/s]; None (JSON null) where
+    nothing was compared. Rounded to 0.1.
+    """
+    out: dict[str, Any] = {
+        "n": len(tracks),
+        "tracks_with_spin": sum(tr.spin is not None for tr in tracks),
+        "tracks_with_bounce": sum(not math.isnan(recorded_bounce_t(tr)) for tr in tracks),
+    }
+    for q, suffix in ((50, ""), (90, "_p90")):
+        for m, e in scores.error_mm.items():
+            out[m + suffix] = {str(lead): _stat(e[scores.lead_ms == lead], q) for lead in leads_ms}
+    out["spin_error_rad_s_median"] = _stat(scores.spin_error_radps, 50)
+    out["spin_error_rad_s_p90"] = _stat(scores.spin_error_radps, 90)
+    out["comparisons"] = {str(lead): int(np.sum(scores.lead_ms == lead)) for lead in leads_ms}
+    out["spin_comparisons"] = int(scores.spin_error_radps.size)
+    out["phases"] = {
+        ph: {
+            m: {str(lead): _stat(e[(scores.phase == i) & (scores.lead_ms == lead)], 50) for lead in leads_ms}
+            for m, e in scores.error_mm.items()
+        }
+        for i, ph in enumerate(PHASES)
+    }
+    out["phase_comparisons"] = {
+        ph: {str(lead): int(np.sum((scores.phase == i) & (scores.lead_ms == lead))) for lead in leads_ms}
+        for i, ph in enumerate(PHASES)
+    }
+    return out
