@@ -47,7 +47,9 @@ class EstimatorConfig:
         bounce_vel_std_mps: velocity uncertainty added at a bounce [m/s].
         bounce_spin_std_radps: spin uncertainty added at a bounce [rad/s].
         init_vel_std_mps: initial velocity standard deviation around the fitted one [m/s].
-        init_spin_std_radps: prior spin standard deviation (mean 0) [rad/s].
+        init_spin_std_radps: prior spin standard deviation (mean 0) [rad/s]: real shots spin up to
+            700 rad/s (elite players' median 272); tuned with `accel_noise_mps2` on the training split
+            of recorded launcher flights (`ttbot eval-prediction --tracks`).
         init_points: observations fitted to start a track [-].
         default_obs_std_m: position noise used when an observation has no covariance [m].
         min_obs_std_m: floor on the observation noise [m].
@@ -64,12 +66,12 @@ class EstimatorConfig:
         physics: the flight and bounce model.
     """
 
-    accel_noise_mps2: float = 0.3
+    accel_noise_mps2: float = 1.0
     spin_noise_radps: float = 5.0
     bounce_vel_std_mps: float = 0.15
     bounce_spin_std_radps: float = 20.0
     init_vel_std_mps: float = 0.5
-    init_spin_std_radps: float = 80.0
+    init_spin_std_radps: float = 400.0
     init_points: int = 4
     default_obs_std_m: float = 0.002
     min_obs_std_m: float = 0.0005
@@ -78,7 +80,7 @@ class EstimatorConfig:
     max_gap_s: float = 0.1
     history: int = 40
     max_step_s: float = 0.01
-    time_noise_s: float = 0.0
+    time_noise_s: float = 0.001
     dead_z_m: float = -0.25
     dead_x_m: float = -3.5
     physics: PhysicsConfig = DEFAULT
@@ -126,8 +128,9 @@ class _Saved(NamedTuple):
 def _lift_jacobians(
     v: FloatArray, w: FloatArray, speed: float, ph: PhysicsConfig
 ) -> tuple[FloatArray, FloatArray]:
-    """Jacobians (3x3) of the lift a_L = k (w x v) on v and w, k = k_m / (1 + alpha |w| / |v|) (alpha = r S_sat^-1):
+    """Jacobians (3x3) of the lift a_L = k (w x v) on v and w (k = k_m / (1 + alpha |w| / |v|)).
 
+    With alpha = r / S_sat,
     da_L/dv = k [w]x + (w x v) dk/dv^T,   dk/dv = k^2 alpha |w| / (k_m |v|^3) v,
     da_L/dw = -k [v]x + (w x v) dk/dw^T,  dk/dw = -k^2 alpha / (k_m |v| |w|) w.
     """

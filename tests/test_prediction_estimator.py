@@ -135,3 +135,46 @@ def test_config_validates():
         EstimatorConfig(gate_chi2=-1.0)
     with pytest.raises(ConfigError, match="init_points"):
         EstimatorConfig(init_points=1)
+
+
+def test_lift_jacobians_match_finite_differences():
+    """The filter's Jacobians of the saturating Magnus lift on v and w equal central differences of
+    the model's acceleration at seeded random states (real spins, up to 700 rad/s)."""
+    from prediction.coefficients import DEFAULT
+    from prediction.estimator import _lift_jacobians
+    from prediction.physics import acceleration
+
+    def lift(v: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return acceleration(v[None], w[None], DEFAULT)[0] - acceleration(v[None], 0 * w[None], DEFAULT)[0]
+
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        v, w = rng.normal(size=3) * 5, rng.normal(size=3) * 300
+        jv, jw = _lift_jacobians(v, w, float(np.linalg.norm(v)), DEFAULT)
+        nv = np.array([(lift(v + e, w) - lift(v - e, w)) / 2e-6 for e in np.eye(3) * 1e-6]).T
+        nw = np.array([(lift(v, w + e) - lift(v, w - e)) / 2e-4 for e in np.eye(3) * 1e-4]).T
+        np.testing.assert_allclose(jv, nv, atol=1e-7)
+        np.testing.assert_allclose(jw, nw, atol=1e-9)
+
+
+def test_jittered_timestamps_keep_one_track():
+    """Stamps jittered by uniform +-3 ms while the frames stay evenly spaced (150 Hz, as a real rig's
+    software timestamps): the filter keeps one track over the whole flight, rejects at most a few
+    observations, and its position estimate stays within 1 cm of the truth in the median (a stamp
+    3 ms off is itself 2 cm along the path)."""
+    from prediction.physics import rollout
+
+    roll = rollout([1.2, 0.1, 0.3], [-7.0, -0.4, 1.5], [0.0, -250.0, 60.0], duration_s=0.5)
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 0.5, 1 / 150)
+    truth = np.array([np.interp(t, roll.times, roll.pos[0, :, i]) for i in range(3)]).T
+    est = BallEstimator()
+    errs = []
+    for ti, z in zip(t + rng.uniform(-0.003, 0.003, t.size), truth, strict=True):
+        est.update(float(ti), z + rng.normal(size=3) * 0.001)
+        e = est.estimate()
+        if e is not None:
+            errs.append(np.linalg.norm(e.pos - z))
+    assert est.counts["reset_lost"] == 0 and est.counts["reset_gap"] == 0
+    assert est.counts["outlier"] <= 3
+    assert np.median(errs) < 0.01
