@@ -1,12 +1,14 @@
 """Coefficients of the ball flight and bounce model, with their sources (equations in `prediction.physics`).
 
-Aerodynamics: MuJoCo's ellipsoid fluid model for a sphere with Google DeepMind's system-identified
-parameters (air 1.225 kg/m^3, 1.8e-5 Pa s; fluidcoef 0.235 0.25 0 1 1), which is C_D = 0.47 (published
-0.45-0.55) and a net Magnus coefficient C_M = 0.5. Table: the restitution table and the slip gain were
-fitted to the default MuJoCo world (`sim.world`: solref -1e6 -60, solimp 0.98 0.99 0.001, friction 0.1,
-condim 3) by bouncing balls without gravity or air at normal speeds 0.5-8 m/s and slips 1-10 m/s:
-restitution 0.89-0.94 above 1 m/s (published 0.88-0.95), a tangential velocity change of 5.5 % of the
-contact point's slip, capped by Coulomb friction mu (1 + e) |v_z| with mu = 0.1 (published 0.1-0.25).
+`DEFAULT`, what the predictor, the planner and the MuJoCo world fly by default, is the ball identified
+from real recorded flights by `ttbot identify` (`prediction.identify`): prediction/models/ball.toml,
+with its card ball.card.json (the data, the command, the residuals on the training and validation
+splits). Replace that file, or load another with `ttbot.config.load(PhysicsConfig, path)`, to fly a
+ball identified on your own table. `PhysicsConfig()`'s field defaults are the model this project
+started from (MuJoCo's fluid ball with Google DeepMind's coefficients, C_D 0.47 and a linear Magnus
+term C_M 0.5, which curves spinning balls several times too much); tests use them as a fixed,
+data-independent ball. Published ranges as a sanity check: C_D 0.40-0.55, table restitution
+0.88-0.95, friction 0.1-0.25.
 """
 
 from __future__ import annotations
@@ -34,10 +36,11 @@ class PhysicsConfig:
         lift_max: C_L's asymptote at high spin ratio [-]; `inf` keeps the lift linear in the spin.
         spin_decay_per_s: spin decay rate k_w, dw/dt = -k_w w [1/s].
         restitution_speeds_mps: normal impact speeds [m/s] of the restitution table (increasing).
-        restitution_values: normal restitution e [-] at those speeds, linearly interpolated
-            (published 0.88-0.95; fitted to the MuJoCo world's soft contact).
+        restitution_values: normal restitution e [-] at those speeds, linearly interpolated (published
+            0.88-0.95).
         slip_gain: fraction of the contact-point slip velocity the table's friction removes from the
-            ball centre's tangential velocity in one bounce [-] (MuJoCo's regularised friction).
+            ball centre's tangential velocity in one bounce when the ball grips [-] (0.4: a rigid
+            hollow ball that ends the bounce rolling).
         friction: Coulomb friction coefficient that caps the tangential impulse [-] (published 0.1-0.25).
         bounce_spin_coupling: the spin's change at a bounce relative to a rigid ball's, whose friction
             impulse J changes the spin by r (e_z x J) / I [-] (1: rigid).

@@ -118,8 +118,9 @@ def bounce(vel: FloatArray, spin: FloatArray, cfg: PhysicsConfig = DEFAULT) -> t
 
     Impulse model of a sphere on a horizontal plane (Garwin 1969; Nakashima et al. 2010):
     normal impulse J_n = m (1 + e) |v_z|; the contact point slips at u = v_t - r (w x e_z); friction
-    gives a tangential impulse J_t = -m min(s |u|, mu (1 + e) |v_z|) u/|u| (s = `slip_gain`: MuJoCo's
-    regularised soft-contact friction removes a share of the slip, Coulomb's mu caps it), so that
+    gives a tangential impulse J_t = -m min(s |u|, mu (1 + e) |v_z|) u/|u| (s = `slip_gain`: a ball that
+    grips loses the share s of its slip, 0.4 for a rigid hollow ball that ends the bounce rolling;
+    Coulomb's mu caps it for a ball that slides throughout), so that
     v_t' = v_t + J_t / m and w' = w - c r (e_z x J_t) / I (c = `bounce_spin_coupling`, 1 for a rigid ball).
     """
     r, m, inertia = cfg.ball_radius_m, cfg.ball_mass_kg, cfg.ball_inertia_kgm2

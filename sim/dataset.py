@@ -1,8 +1,9 @@
 """Simulated ball trajectories for training and evaluating the predictor.
 
-Each trajectory is one launcher ball flown alone in a MuJoCo world whose aerodynamic and contact
-parameters are drawn at random around the defaults of `sim.world.WorldConfig` (so that the
-predictor's nominal model is never exactly right), then observed through a perception noise model:
+Each trajectory is one launcher ball flown alone in a MuJoCo world whose ball (drag, lift,
+restitution, table friction) is drawn at random around the identified model the world flies by
+default (`sim.world.WorldConfig().ball`, so that the predictor's nominal model is never exactly
+right), then observed through a perception noise model:
 Gaussian 3D noise per axis at the camera rate, drop-outs, gross outliers and the odd swapped
 (out-of-order) pair of observations.
 
@@ -12,6 +13,7 @@ interpolated from it.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -24,7 +26,7 @@ from numpy.typing import NDArray
 
 from sim.flight import fly
 from sim.launcher import launch
-from sim.world import WorldConfig, build_world
+from sim.world import WorldConfig, build_world, mean_restitution, sample_ball
 from ttbot.config import check, check_positive, check_range
 
 FloatArray = NDArray[np.float64]
@@ -59,42 +61,40 @@ class NoiseConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class RandomisationConfig:
-    """Ranges (min, max) of the world parameters drawn per group of flights.
+    """How the ball model the world flies is drawn per group of flights (around `WorldConfig().ball`).
+
+    Lift and restitution are drawn from the model's own spreads (`sim.world.sample_ball`: a
+    log-normal lift factor of relative std `lift_spread`, a normal restitution shift of std
+    `restitution_spread`); drag and friction uniformly in the ranges below.
 
     Attributes:
-        drag_scale: factor on MuJoCo's blunt-drag coefficient [-].
-        magnus_coef: MuJoCo's Magnus-lift coefficient [-] (default 1.0).
-        table_damping: ball-table contact damping [1/s] (solref's second entry, negated).
-        table_friction: ball-table sliding friction [-].
-        air_density_kgpm3: air density [kg/m^3].
-        group: flights that share one drawn world [-] (each world is compiled once).
+        drag_scale: (min, max) factor on the drag coefficient [-].
+        friction_scale: (min, max) factor on the table friction (the bounce's Coulomb cap) [-].
+        spread: draw lift and restitution from the model's spreads (False: keep the model's).
+        group: flights that share one drawn ball [-] (each world is compiled once).
     """
 
     drag_scale: tuple[float, float] = (0.9, 1.1)
-    magnus_coef: tuple[float, float] = (0.9, 1.1)
-    table_damping: tuple[float, float] = (45.0, 75.0)
-    table_friction: tuple[float, float] = (0.08, 0.14)
-    air_density_kgpm3: tuple[float, float] = (1.15, 1.25)
+    friction_scale: tuple[float, float] = (0.8, 1.2)
+    spread: bool = True
     group: int = 10
 
     def __post_init__(self) -> None:
-        for f in ("drag_scale", "magnus_coef", "table_damping", "table_friction", "air_density_kgpm3"):
+        for f in ("drag_scale", "friction_scale"):
             lo, hi = getattr(self, f)
             check(0 <= lo <= hi, self, f, "(min, max) with 0 <= min <= max", (lo, hi))
         check_range(self, "group", 1, 100_000)
 
     def draw(self, rng: np.random.Generator) -> WorldConfig:
-        """One world configuration."""
-        base = WorldConfig()
-        fc = list(base.ball_fluidcoef)
-        fc[0] *= rng.uniform(*self.drag_scale)
-        fc[4] = rng.uniform(*self.magnus_coef)
-        return WorldConfig(
-            ball_fluidcoef=(fc[0], fc[1], fc[2], fc[3], fc[4]),
-            ball_table_solref=(base.ball_table_solref[0], -rng.uniform(*self.table_damping)),
-            ball_table_friction=float(rng.uniform(*self.table_friction)),
-            air_density_kgpm3=float(rng.uniform(*self.air_density_kgpm3)),
+        """One world configuration (the default world flying a drawn ball)."""
+        base = WorldConfig().ball
+        ball = sample_ball(base, rng) if self.spread else base
+        ball = dataclasses.replace(
+            ball,
+            drag_coefficient=base.drag_coefficient * float(rng.uniform(*self.drag_scale)),
+            friction=min(2.0, base.friction * float(rng.uniform(*self.friction_scale))),
         )
+        return WorldConfig(ball=ball)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -108,7 +108,7 @@ class DatasetConfig:
         duration_s: longest flight [s].
         hit_plane_x_m: x of the robot's hitting plane [m].
         noise: perception noise model.
-        randomise: world parameter ranges (None: the default world for every flight).
+        randomise: how the ball is drawn (None: the default world's ball for every flight).
     """
 
     distribution: str = "amateur"
@@ -196,12 +196,15 @@ def generate(config: DatasetConfig) -> list[Trajectory]:
         f = fly(ball, world=world, duration_s=config.duration_s, sample_dt_s=dt, stop_at="dead")
         hit_t, hit_pos = _crossing(f.times, f.pos, config.hit_plane_x_m)
         obs_t, obs_xyz, outlier = observe(f.times, f.pos, config.noise, rng)
-        wc = world.config
+        wc, b = world.config, world.config.ball
         params = {
-            "fluidcoef": list(wc.ball_fluidcoef),
-            "table_solref": list(wc.ball_table_solref),
-            "table_friction": wc.ball_table_friction,
-            "air_density": wc.air_density_kgpm3,
+            "drag_coefficient": b.drag_coefficient,
+            "lift_slope": b.lift_slope,
+            "lift_max": b.lift_max,
+            "restitution": round(mean_restitution(b), 6),
+            "friction": b.friction,
+            "table_solref": list(wc.table_solref()),
+            "table_friction": wc.table_friction(),
         }
         out.append(
             Trajectory(

@@ -27,7 +27,7 @@ from robots.trajectory import JointState, JointTrajectory
 from sim.cameras import SyntheticCameraConfig, SyntheticCameras
 from sim.launcher import Ball
 from sim.referee import Referee
-from sim.world import WorldConfig, build_world
+from sim.world import WorldConfig, build_world, sample_ball
 from ttbot.config import check_range
 from ttbot.errors import SafetyViolation
 
@@ -64,11 +64,15 @@ class TrialConfig:
         max_duration_s: a trial ends at the latest after this long [s].
         latency: the latency model.
         cameras: synthetic camera imperfections.
+        ball_spread: give each trial its own ball, drawn from the ball model's spreads (lift and
+            restitution: `sim.world.sample_ball`, seeded by the trial's seed); False: every trial
+            flies the mean ball.
     """
 
     max_duration_s: float = 3.0
     latency: LatencyModel = field(default_factory=LatencyModel)
     cameras: SyntheticCameraConfig = field(default_factory=SyntheticCameraConfig)
+    ball_spread: bool = False
 
     def __post_init__(self) -> None:
         check_range(self, "max_duration_s", 0.1, 30.0)
@@ -113,10 +117,16 @@ class TrialWorld:
         self.ball_at_hit: np.ndarray | None = None
 
     def reset(self, ball: Ball, seed: int) -> None:
-        """Start a trial: the arm at rest in its ready pose, the ball released, new camera noise, clutter."""
+        """Start a trial: the arm at rest in its ready pose, the ball released (its own drawn ball if
+        `config.ball_spread`), new camera noise, clutter."""
         import mujoco
 
         mujoco.mj_resetData(self.world.model, self.world.data)
+        mean_ball = self.world.config.ball
+        if self.config.ball_spread:
+            self.world.set_ball_model(sample_ball(mean_ball, np.random.default_rng([seed, 23])))
+        elif self.world.ball_model is not mean_ball:
+            self.world.set_ball_model(mean_ball)
         self.world.set_ball(ball.pos, ball.vel, ball.spin)
         self.driver.set_state(self.robot.q_ready)
         self.cameras.rng = np.random.default_rng(seed)

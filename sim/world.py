@@ -5,20 +5,21 @@ through `mujoco.MjSpec` so that an arm (`robots.mujoco_model.attach_arm`) can be
 attached before compiling. World frame as in DESIGN.md: origin at the centre of
 the playing surface, x toward the opponent, z up; the floor is at z = -0.76 m.
 
-Reference parameters (Google DeepMind's system-identified table-tennis MuJoCo
-model, published with their ball-state dataset): timestep 1 ms, implicitfast,
-elliptic cones, ball 2.7 g with hollow-shell inertia 7.2e-7 kg m^2, air density
-1.225 kg/m^3, viscosity 1.8e-5 Pa s, ball fluidcoef "0.235 0.25 0.0 1.0 1.0",
-ball-table contact solref "-1000000 -17", solimp "0.98 0.99 0.001", friction 0.1.
-Checked against the ITTF rule (305 mm drop -> 230-260 mm rebound) by the drop
-test in tests/test_sim_world.py: with the published damping (solref "-1000000 -17")
-the ball came back to 269 mm (normal restitution 0.97), too lively; a damping of
-60 1/s gives a 237 mm rebound and restitution 0.91, inside both the ITTF range
-and the published 0.88-0.95, and is the default here.
+The ball flies by the identified ball model (`prediction.coefficients.DEFAULT`, the file
+prediction/models/ball.toml that the predictor loads too): MuJoCo's own fluid model is off
+(option density and viscosity 0, so no body gets fluid forces) and `World.step` applies the
+model's aerodynamic force (drag, Stokes drag, saturating Magnus lift) and spin-decay torque on the
+ball through `data.xfrc_applied` before every physics step. Google DeepMind's published MuJoCo
+ball (fluidcoef "0.235 0.25 0 1 1") curves a spinning ball several times too much against real
+elite shots; their contact settings are kept as the starting point (1 ms implicitfast steps,
+elliptic cones, solimp "0.98 0.99 0.001"). The ball-table contact is tuned to the model's table
+bounce (`prediction.physics.bounce`) by `sim.contact_fit`; see `WorldConfig` for the match.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -26,8 +27,9 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from prediction.coefficients import DEFAULT, PhysicsConfig
+from prediction.single import air_acceleration, flight_constants
 from prediction.table import (
-    BALL_MASS_KG,
     BALL_RADIUS_M,
     HALF_LENGTH_M,
     HALF_WIDTH_M,
@@ -44,51 +46,130 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 TABLE_THICKNESS_M = 0.03  # top board thickness [m]
+RESTITUTION_SPEEDS_MPS = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)
+"""Normal impact speeds [m/s] over which a ball model's restitution is averaged for the contact."""
+
+
+def mean_restitution(ball: PhysicsConfig) -> float:
+    """The ball model's normal restitution [-] averaged over normal impacts of 1-4 m/s."""
+    return float(
+        np.mean(np.interp(RESTITUTION_SPEEDS_MPS, ball.restitution_speeds_mps, ball.restitution_values))
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
 class WorldConfig:
     """Physical parameters of the MuJoCo world (SI units).
 
+    The ball-table contact defaults were fitted by `sim.contact_fit` (python -m sim.contact_fit):
+    over 136 impacts (normal speeds 1-4 m/s, the ball moving at 0-5 m/s along the table,
+    the contact point slipping at 0.5-8 m/s forward, back and sideways: topspin kicks, backspin
+    checks) MuJoCo's bounce differs from the model's (`prediction.physics.bounce`, the identified
+    ball: restitution 0.958, slip gain 0.415, friction 0.286, spin coupling 0.856) by a median
+    (90th percentile) of 0.017 (0.14) in restitution, 0.047 (0.15) m/s in the outgoing tangential
+    velocity, 3.2 (11) rad/s in the outgoing spin and 0.08 (0.31) m/s in the outgoing velocity. A
+    ball without slip comes back with restitution 0.964-0.97 (the model's 0.958: the damping is a
+    compromise, because MuJoCo's soft elliptic cone lowers the restitution of sliding impacts, down
+    to ~0.6 at 1 m/s with 8 m/s of slip, where a friction strong enough to reach the rolling limit
+    raises the normal force early in the contact). MuJoCo's ball is rigid: its friction removes at
+    most the rolling limit 0.4 of the slip (the model's slip gain 0.415) and couples spin to it as a
+    rigid ball; the soft contact's smaller effective radius under penetration makes the spin after
+    the bounce agree to a few percent nonetheless (a median of 3 rad/s). impratio has no effect.
+    Restitutions below 0.86 (`sample_ball` clips at 0.8) bounce at 0.86-0.87: above ~80 1/s of
+    damping MuJoCo's restitution stops falling at normal speeds over 3 m/s.
+
     Attributes:
         timestep_s: integration step [s].
-        air_density_kgpm3: air density [kg/m^3].
-        air_viscosity_pas: dynamic viscosity of air [Pa s].
-        ball_fluidcoef: MuJoCo ellipsoid fluid coefficients (blunt drag, slender drag, angular drag,
-            Kutta lift, Magnus lift) [-].
-        ball_table_solref: contact solref (negative: direct stiffness [N/m] and damping [N s/m]).
+        ball: the ball model the world flies (aerodynamics, spin decay, gravity, mass and inertia) and
+            whose table bounce the contact reproduces (restitution through `ball_table_damping_map`,
+            the Coulomb cap through `ball_table_friction_scale`).
+        impratio: MuJoCo's frictional-to-normal impedance ratio of elliptic cones [-]. With solimp
+            0.98-0.99 the friction rows' regularisation is already ~1 % of their inverse inertia, so
+            the friction is set by its reference damping (`ball_table_friction_damping`) and the bounce
+            hardly changes with impratio (10 or 100 move the match's medians by < 0.005); left at 1.
+        ball_table_stiffness: ball-table contact stiffness [N/m per kg] (solref[0] = -stiffness).
+        ball_table_damping_map: (restitution [-], contact damping [1/s]) pairs, increasing in
+            restitution: the damping (-solref[1]) that best bounces a ball of that restitution (fitted
+            by `sim.contact_fit` over its impacts; linearly interpolated, clamped at the ends).
+        ball_table_friction_damping: reference damping of the contact's friction rows [1/s]
+            (solreffriction = (0, -damping)): how fast friction removes the contact point's slip.
+        ball_table_friction_scale: MuJoCo's sliding friction = this times the ball model's `friction`.
         ball_table_solimp: contact solimp [-].
-        ball_table_friction: sliding friction coefficient ball-table [-].
         ball_net_solref: contact solref ball-net (time constant [s], damping ratio [-]); the net absorbs.
         ball_floor_solref: contact solref ball-floor (time constant [s], damping ratio [-]).
-        ball_inertia_kgm2: ball moment of inertia [kg m^2] (hollow shell: 2/3 m r^2).
     """
 
     timestep_s: float = 0.001
-    air_density_kgpm3: float = 1.225
-    air_viscosity_pas: float = 1.8e-5
-    ball_fluidcoef: tuple[float, float, float, float, float] = (0.235, 0.25, 0.0, 1.0, 1.0)
-    ball_table_solref: tuple[float, float] = (-1_000_000.0, -60.0)
+    ball: PhysicsConfig = DEFAULT
+    impratio: float = 1.0
+    ball_table_stiffness: float = 1_000_000.0
+    ball_table_damping_map: tuple[tuple[float, float], ...] = (
+        (0.86, 76.22), (0.88, 64.21), (0.90, 52.36), (0.93, 34.93), (0.96, 17.46), (0.99, 0.74),
+    )  # fmt: skip
+    ball_table_friction_damping: float = 620.5
+    ball_table_friction_scale: float = 0.993
     ball_table_solimp: tuple[float, float, float] = (0.98, 0.99, 0.001)
-    ball_table_friction: float = 0.1
     ball_net_solref: tuple[float, float] = (0.002, 1.0)
     ball_floor_solref: tuple[float, float] = (0.004, 0.3)
-    ball_inertia_kgm2: float = 2.0 / 3.0 * BALL_MASS_KG * BALL_RADIUS_M**2
 
     def __post_init__(self) -> None:
-        check_positive(self, "timestep_s", "air_viscosity_pas", "ball_inertia_kgm2")
+        check_positive(self, "timestep_s", "impratio", "ball_table_stiffness")
         check_range(self, "timestep_s", 1e-5, 0.005)
-        check_range(self, "air_density_kgpm3", 0.0, 2.0)
-        check_range(self, "ball_table_friction", 0.0, 2.0)
-        check(len(self.ball_fluidcoef) == 5, self, "ball_fluidcoef", "5 numbers", self.ball_fluidcoef)
+        check_range(self, "ball_table_friction_damping", 0.0, 1e4)
+        check_range(self, "ball_table_friction_scale", 0.0, 5.0)
+        check(isinstance(self.ball, PhysicsConfig), self, "ball", "a PhysicsConfig", self.ball)
+        dm = self.ball_table_damping_map
         check(
-            len(self.ball_table_solref) == 2, self, "ball_table_solref", "2 numbers", self.ball_table_solref
+            len(dm) >= 2
+            and all(len(p) == 2 and 0 < p[0] <= 1 and p[1] >= 0 for p in dm)
+            and all(b[0] > a[0] for a, b in zip(dm, dm[1:], strict=False)),
+            self,
+            "ball_table_damping_map",
+            "(restitution in (0, 1], damping >= 0) pairs, >= 2, increasing in restitution",
+            dm,
         )
         check(
             len(self.ball_table_solimp) == 3, self, "ball_table_solimp", "3 numbers", self.ball_table_solimp
         )
-        values = [*self.ball_fluidcoef, *self.ball_table_solref, *self.ball_table_solimp]
-        check(bool(np.all(np.isfinite(values))), self, "contact/fluid parameters", "finite", values)
+        values = [*self.ball_table_solimp, *self.ball_net_solref, *self.ball_floor_solref]
+        check(bool(np.all(np.isfinite(values))), self, "contact parameters", "finite", values)
+
+    def table_damping(self, ball: PhysicsConfig | None = None) -> float:
+        """Ball-table contact damping [1/s] that bounces `ball` (default `self.ball`) with its restitution."""
+        e = mean_restitution(ball or self.ball)
+        es, bs = zip(*self.ball_table_damping_map, strict=True)
+        return float(np.interp(e, es, bs))
+
+    def table_solref(self, ball: PhysicsConfig | None = None) -> tuple[float, float]:
+        """Ball-table solref (-stiffness [N/m per kg], -damping [1/s]) for `ball` (default `self.ball`)."""
+        return (-self.ball_table_stiffness, -self.table_damping(ball))
+
+    def table_friction(self, ball: PhysicsConfig | None = None) -> float:
+        """MuJoCo's ball-table sliding friction [-] for `ball` (default `self.ball`)."""
+        return self.ball_table_friction_scale * (ball or self.ball).friction
+
+
+def sample_ball(
+    cfg: PhysicsConfig, rng: np.random.Generator, lift_clip: tuple[float, float] = (0.5, 1.5)
+) -> PhysicsConfig:
+    """One real ball's variant of the model `cfg`, drawn from its spreads (a per-trial ball).
+
+    The lift (slope and asymptote together) is scaled by a log-normal factor of mean 1 and relative
+    standard deviation `cfg.lift_spread`, clipped to `lift_clip`; the restitution table is shifted by
+    a normal of standard deviation `cfg.restitution_spread`, each value clipped to [0.8, 0.99]. The
+    variant's own spreads are 0 (it is one ball).
+    """
+    sigma = math.sqrt(math.log1p(cfg.lift_spread**2))
+    factor = float(np.clip(math.exp(rng.normal(-0.5 * sigma**2, sigma)) if sigma else 1.0, *lift_clip))
+    shift = float(rng.normal(0.0, cfg.restitution_spread)) if cfg.restitution_spread else 0.0
+    return dataclasses.replace(
+        cfg,
+        lift_slope=cfg.lift_slope * factor,
+        lift_max=cfg.lift_max * factor,
+        restitution_values=tuple(float(np.clip(e + shift, 0.8, 0.99)) for e in cfg.restitution_values),
+        restitution_spread=0.0,
+        lift_spread=0.0,
+    )
 
 
 def _fmt(values: tuple[float, ...] | list[float]) -> str:
@@ -97,7 +178,8 @@ def _fmt(values: tuple[float, ...] | list[float]) -> str:
 
 def scene_xml(config: WorldConfig) -> str:
     """The world's MJCF (without the arm)."""
-    c = config
+    c, b = config, config.ball
+    solref, mu = _fmt(c.table_solref()), f"{c.table_friction():.9g}"
     hx, hy, th = HALF_LENGTH_M, HALF_WIDTH_M, TABLE_THICKNESS_M
     leg_h = (TABLE_HEIGHT_M - th) / 2
     legs = "\n".join(
@@ -117,8 +199,8 @@ def scene_xml(config: WorldConfig) -> str:
     return f"""
 <mujoco model="ttbot_world">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{c.timestep_s:.9g}" integrator="implicitfast" cone="elliptic"
-          density="{c.air_density_kgpm3:.9g}" viscosity="{c.air_viscosity_pas:.9g}"/>
+  <option timestep="{c.timestep_s:.9g}" integrator="implicitfast" cone="elliptic" impratio="{c.impratio:.9g}"
+          gravity="0 0 {-b.gravity_mps2:.9g}" density="0" viscosity="0"/>
   <visual>
     <global offwidth="1280" offheight="960"/>
     <quality shadowsize="4096"/>
@@ -153,17 +235,16 @@ def scene_xml(config: WorldConfig) -> str:
     <camera name="robot_view" pos="-3.2 0 1.2" xyaxes="0 -1 0 0.3 0 1" fovy="50"/>
     <body name="ball" pos="1.2 0 0.3">
       <freejoint name="ball_free"/>
-      <inertial pos="0 0 0" mass="{BALL_MASS_KG:.9g}" diaginertia="{_fmt([c.ball_inertia_kgm2] * 3)}"/>
-      <geom name="ball" type="sphere" size="{BALL_RADIUS_M}" material="ball" fluidshape="ellipsoid"
-            fluidcoef="{_fmt(c.ball_fluidcoef)}" contype="1" conaffinity="1" condim="3" priority="1"
-            friction="{c.ball_table_friction:.9g} 0.005 0.0001" solref="{_fmt(c.ball_table_solref)}"
+      <inertial pos="0 0 0" mass="{b.ball_mass_kg:.9g}" diaginertia="{_fmt([b.ball_inertia_kgm2] * 3)}"/>
+      <geom name="ball" type="sphere" size="{BALL_RADIUS_M}" material="ball" contype="1" conaffinity="1"
+            condim="3" priority="1" friction="{mu} 0.005 0.0001" solref="{solref}"
             solimp="{_fmt(c.ball_table_solimp)}"/>
     </body>
   </worldbody>
   <contact>
-    <pair name="ball_table" geom1="ball" geom2="table" condim="3"
-          friction="{c.ball_table_friction:.9g} {c.ball_table_friction:.9g} 0.005 0.0001 0.0001"
-          solref="{_fmt(c.ball_table_solref)}" solimp="{_fmt(c.ball_table_solimp)}"/>
+    <pair name="ball_table" geom1="ball" geom2="table" condim="3" friction="{mu} {mu} 0.005 0.0001 0.0001"
+          solref="{solref}" solreffriction="0 {-c.ball_table_friction_damping:.9g}"
+          solimp="{_fmt(c.ball_table_solimp)}"/>
     <pair name="ball_net" geom1="ball" geom2="net" condim="3" friction="0.3 0.3 0.005 0.0001 0.0001"
           solref="{_fmt(c.ball_net_solref)}"/>
     <pair name="ball_floor" geom1="ball" geom2="floor" condim="3" friction="0.5 0.5 0.005 0.0001 0.0001"
@@ -178,13 +259,15 @@ _VIS = 'material="white" contype="0" conaffinity="0"'
 
 
 class World:
-    """A compiled MuJoCo world with ball accessors.
+    """A compiled MuJoCo world with ball accessors; `step` flies the ball by `ball_model`.
 
     Attributes:
         model: the compiled `mujoco.MjModel`.
         data: its `mujoco.MjData`.
         config: the `WorldConfig` it was built from.
         robot: the attached arm's spec, or None.
+        ball_model: the ball model now flown and bounced (`config.ball` or a variant: `set_ball_model`).
+        aero: apply the ball model's aerodynamics in `step` (False: MuJoCo alone, e.g. to tune contacts).
     """
 
     def __init__(self, model: mujoco.MjModel, config: WorldConfig, robot: RobotSpec | None) -> None:
@@ -194,10 +277,32 @@ class World:
         self.robot = robot
         self.ball_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "ball")
         self.ball_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ball")
+        self.table_pair = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_PAIR, "ball_table")
         joint = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "ball_free")
         self._qpos = self.ball_qpos_adr = int(model.jnt_qposadr[joint])
         self._qvel = self.ball_qvel_adr = int(model.jnt_dofadr[joint])
+        # live views into MuJoCo's state (valid as long as `data`)
+        self._quat = self.data.qpos[self._qpos + 3 : self._qpos + 7]
+        self._vel6 = self.data.qvel[self._qvel : self._qvel + 6]
+        self._xfrc = self.data.xfrc_applied[self.ball_body]
+        self.aero = True
+        self.ball_model = config.ball
+        self.set_ball_model(config.ball)
         mujoco.mj_forward(model, self.data)
+
+    def set_ball_model(self, ball: PhysicsConfig) -> None:
+        """Fly and bounce `ball` from now on (e.g. a per-trial variant from `sample_ball`): its
+        aerodynamics and spin decay in `step`, its restitution and friction in the ball-table contact
+        (model.pair_solref / pair_friction, through the config's tuned maps). Mass and inertia stay
+        those the world was compiled with."""
+        self.ball_model = ball
+        self._air = flight_constants(ball)
+        mass = float(self.model.body_mass[self.ball_body])
+        self._mass = mass
+        self._spin_torque = -float(self.model.body_inertia[self.ball_body][0]) * ball.k_spin_decay
+        self.model.pair_solref[self.table_pair] = self.config.table_solref(ball)
+        mu = self.config.table_friction(ball)
+        self.model.pair_friction[self.table_pair][:2] = mu
 
     @property
     def t(self) -> float:
@@ -219,6 +324,7 @@ class World:
         self.data.qvel[qv : qv + 3] = v
         self.data.qvel[qv + 3 : qv + 6] = w  # identity orientation: body frame == world frame
         self.data.qacc_warmstart[qv : qv + 6] = 0.0
+        self.apply_air()
         mujoco.mj_forward(self.model, self.data)
 
     def ball_state(self) -> BallState:
@@ -231,9 +337,34 @@ class World:
             t=self.t, pos=self.data.qpos[qp : qp + 3], vel=self.data.qvel[qv : qv + 3], spin=spin_world
         )
 
+    def apply_air(self) -> None:
+        """Set the ball's applied wrench (data.xfrc_applied, world frame) for its state now: the ball
+        model's aerodynamic force m a_air(v, w) and the spin-decay torque -I k_w w (0 if not `aero`)."""
+        if not self.aero:
+            self._xfrc[:] = 0.0
+            return
+        vx, vy, vz, bx, by, bz = self._vel6.tolist()
+        q0, q1, q2, q3 = self._quat.tolist()
+        # world-frame spin w = R(q) b (a free joint's angular velocity is in the body frame)
+        tx, ty, tz = 2.0 * (q2 * bz - q3 * by), 2.0 * (q3 * bx - q1 * bz), 2.0 * (q1 * by - q2 * bx)
+        wx = bx + q0 * tx + q2 * tz - q3 * ty
+        wy = by + q0 * ty + q3 * tx - q1 * tz
+        wz = bz + q0 * tz + q1 * ty - q2 * tx
+        ax, ay, az = air_acceleration(vx, vy, vz, wx, wy, wz, self._air)
+        m, k = self._mass, self._spin_torque
+        self._xfrc[:] = (m * ax, m * ay, m * az, k * wx, k * wy, k * wz)
+
     def step(self, n: int = 1) -> None:
-        """Advance the physics by `n` timesteps."""
-        mujoco.mj_step(self.model, self.data, nstep=n)
+        """Advance the physics by `n` timesteps, the ball's air force and spin-decay torque set for the
+        state at the start of each."""
+        model, data = self.model, self.data
+        if not self.aero:
+            self._xfrc[:] = 0.0
+            mujoco.mj_step(model, data, nstep=n)
+            return
+        for _ in range(n):
+            self.apply_air()
+            mujoco.mj_step(model, data)
 
     def ball_contacts(self) -> list[tuple[str, FloatArray]]:
         """Names of the geoms the ball touches now, with the contact positions [m]."""

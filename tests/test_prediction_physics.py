@@ -31,17 +31,29 @@ def _energy(roll: ph.Rollout, cfg: ph.PhysicsConfig) -> np.ndarray:
     )
 
 
-def test_acceleration_matches_mujoco_fluid_forces():
-    """The flight ODE's acceleration equals MuJoCo's ellipsoid fluid model at random velocities and spins."""
+def test_the_worlds_applied_aerodynamics_is_the_models_acceleration():
+    """The MuJoCo world applies the flight ODE's acceleration: at random velocities and spins (the ball
+    turned to a random orientation, so that its body-frame angular velocity differs from the spin),
+    mj_forward's qacc equals `acceleration` (gravity included) and the angular qacc is -k_w w."""
     world = build_world()
     rng = np.random.default_rng(0)
+    qp, qv = world.ball_qpos_adr, world.ball_qvel_adr
     for _ in range(20):
-        v, w = rng.normal(size=3) * 6, rng.normal(size=3) * 150
-        world.set_ball([0.0, 0.0, 1.0], v, w)
+        v, w = rng.normal(size=3) * 6, rng.normal(size=3) * 250
+        world.set_ball([0.0, 0.0, 1.0], v, np.zeros(3))
+        quat = rng.normal(size=4)
+        world.data.qpos[qp + 3 : qp + 7] = quat / np.linalg.norm(quat)
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, world.data.qpos[qp + 3 : qp + 7])
+        world.data.qvel[qv + 3 : qv + 6] = rot.reshape(3, 3).T @ w  # body frame
+        world.apply_air()
         mujoco.mj_forward(world.model, world.data)
-        qacc = world.data.qacc[world._qvel : world._qvel + 3]
+        np.testing.assert_allclose(world.ball_state().spin, w, rtol=1e-12, atol=1e-9)
+        qacc = world.data.qacc[qv : qv + 3]
         ours = ph.acceleration(v[None], w[None])[0]
-        np.testing.assert_allclose(ours, qacc, rtol=1e-5, atol=1e-4)
+        np.testing.assert_allclose(qacc, ours, rtol=1e-9, atol=1e-9)
+        spin_acc = rot.reshape(3, 3) @ world.data.qacc[qv + 3 : qv + 6]
+        np.testing.assert_allclose(spin_acc, -ph.DEFAULT.k_spin_decay * w, rtol=1e-9, atol=1e-9)
 
 
 def test_energy_is_conserved_without_air_and_lost_with_drag():

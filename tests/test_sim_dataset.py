@@ -13,6 +13,7 @@ from sim.dataset import (
     generate_cached,
     observe,
 )
+from sim.world import WorldConfig
 from ttbot.errors import ConfigError
 
 
@@ -46,11 +47,29 @@ def test_generation_is_deterministic_and_observes_the_truth():
 
 
 def test_worlds_are_randomised_in_groups():
-    """Flights in one group share a drawn world; the next group's differs; None keeps the defaults."""
+    """Flights in one group share a drawn ball; the next group's differs; None keeps the defaults."""
     trajs = generate(DatasetConfig(n=4, seed=1, randomise=RandomisationConfig(group=2)))
     assert trajs[0].world == trajs[1].world != trajs[2].world
     plain = generate(DatasetConfig(n=1, seed=1, randomise=None))[0]
-    assert plain.world["table_solref"] == [-1_000_000.0, -60.0]
+    default = WorldConfig()
+    assert plain.world["table_solref"] == list(default.table_solref())
+    assert plain.world["drag_coefficient"] == default.ball.drag_coefficient
+
+
+def test_randomisation_draws_around_the_ball_model():
+    """Drawn balls: drag within +-10 %, friction within +-20 %, lift and restitution from the model's
+    spreads (they vary), and the contact follows the drawn restitution and friction."""
+    base = WorldConfig()
+    rng = np.random.default_rng(0)
+    worlds = [RandomisationConfig().draw(rng) for _ in range(200)]
+    drag = np.array([w.ball.drag_coefficient for w in worlds]) / base.ball.drag_coefficient
+    fric = np.array([w.ball.friction for w in worlds]) / base.ball.friction
+    lift = np.array([w.ball.lift_slope for w in worlds]) / base.ball.lift_slope
+    damping = np.array([w.table_damping() for w in worlds])
+    assert 0.9 <= drag.min() and drag.max() <= 1.1 and 0.8 <= fric.min() and fric.max() <= 1.2
+    assert np.std(lift) > 0.2 and np.ptp(damping) > 20.0
+    fixed = RandomisationConfig(spread=False).draw(rng)
+    assert fixed.ball.lift_slope == base.ball.lift_slope
 
 
 def test_hitting_plane_crossing_is_on_the_trajectory():
@@ -77,5 +96,5 @@ def test_configs_validate():
     """Bad noise and randomisation parameters raise ConfigError naming the field."""
     with pytest.raises(ConfigError, match="dropout"):
         NoiseConfig(dropout=0.9)
-    with pytest.raises(ConfigError, match="table_damping"):
-        RandomisationConfig(table_damping=(80.0, 40.0))
+    with pytest.raises(ConfigError, match="friction_scale"):
+        RandomisationConfig(friction_scale=(1.2, 0.8))
