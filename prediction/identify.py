@@ -217,7 +217,7 @@ class _TrackFit:
         return [p[0] - s.pos for p, s in zip(pos, self.segments, strict=True)]
 
 
-def _flight_config(base: PhysicsConfig, x: Sequence[float]) -> PhysicsConfig:
+def _flight_config(base: PhysicsConfig, x: Sequence[float] | FloatArray) -> PhysicsConfig:
     cd, slope, inv_max = (float(v) for v in x)
     return replace(
         base, drag_coefficient=cd, lift_slope=slope, lift_max=1.0 / inv_max if inv_max > 1e-9 else math.inf
@@ -269,7 +269,7 @@ def fit_spin_decay(pairs: Sequence[tuple[Event, Event]], min_spin_radps: float =
     return max(float(np.median(rates)), 0.0) if rates else 0.0
 
 
-def _bounce_config(base: PhysicsConfig, x: Sequence[float]) -> PhysicsConfig:
+def _bounce_config(base: PhysicsConfig, x: Sequence[float] | FloatArray) -> PhysicsConfig:
     """x: restitution at the first knot, its drop to each next knot (>= 0: a faster impact is never
     livelier), slip gain, friction, spin coupling."""
     k = len(RESTITUTION_KNOTS_MPS)
@@ -284,12 +284,11 @@ def _bounce_config(base: PhysicsConfig, x: Sequence[float]) -> PhysicsConfig:
     )
 
 
-def impacts(flights: EventFlights, cfg: PhysicsConfig) -> tuple[FloatArray, FloatArray, FloatArray]:
+def impacts(flights: EventFlights, cfg: PhysicsConfig) -> tuple[NDArray[np.intp], FloatArray, FloatArray]:
     """For each event flight that comes down: its index, and velocity [m/s] and spin [rad/s] (N, 3)
     just before the table, flown by the model."""
     cr = landing(flights, cfg)
     ok = np.flatnonzero(~np.isnan(cr.t))
-    _, _, spin_in = ph.rk4_step(flights.pos[ok], flights.vel[ok], flights.spin[ok], 0.0, cfg)
     spin_in = flights.spin[ok] * np.exp(-cfg.k_spin_decay * cr.t[ok])[:, None]
     return ok, cr.vel[ok], spin_in
 

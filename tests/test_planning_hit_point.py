@@ -95,10 +95,10 @@ def test_after_the_bounce_a_second_bounce_ends_the_window() -> None:
     from planning.hit_point import hittable_window
     from planning.planner import HitPlanner
 
-    # a slow heavy backspin ball (from the launcher's `backspin`): bounces near the net, rises, comes
+    # a slow heavy backspin ball (like the launcher's `backspin`): bounces near the net, rises, comes
     # down again on the robot's half
     spin = np.array([31.0, 132.1, 0.0])
-    before = predict(np.array([1.677, -0.299, 0.242]), np.array([-3.018, 0.708, 2.591]), spin, horizon=1.0)
+    before = predict(np.array([1.677, -0.299, 0.242]), np.array([-3.6, 0.708, 2.6]), spin, horizon=1.0)
     assert before.bounce_pos[0] < 0
     k = int(np.searchsorted(before.times, before.bounce_t)) + 2  # two samples after the first bounce
     t1 = float(before.times[k])
