@@ -1,5 +1,9 @@
 """Tune the MuJoCo ball-table contact to the ball model's table bounce (`prediction.physics.bounce`).
 
+The world bounces the ball on the table by the model itself by default (`sim.world.WorldConfig`
+table_bounce "model"); this contact is its fallback (edge hits, a ball settling on the table) and
+the whole bounce with table_bounce "contact". The fit below drives MuJoCo's contact alone.
+
 Balls are bounced in a gravity-free, air-free copy of the world (so that the velocity just before
 and just after contact are the impact's own) over a grid of impacts: normal speeds 1-4 m/s, the
 ball moving along the table at 0-5 m/s, the contact point slipping at 0.5-8 m/s forward and back

@@ -84,11 +84,14 @@ def fly(
         if contacts or referee.events or not -5.0 < qpos[0] < 5.0 or qpos[2] > 5.9:
             referee.observe(w.t, contacts, qpos)
         if np.isnan(bounce_t) and any(name == "table" for name, _ in contacts):
-            # interpolate to the instant the ball's bottom touched the surface
-            z0, z1 = prev_z - BALL_RADIUS_M, qpos[2] - BALL_RADIUS_M
-            u = float(np.clip(z0 / (z0 - z1), 0.0, 1.0)) if z0 != z1 else 1.0
-            bounce_t = w.t - dt + u * dt
-            bounce_pos = prev_pos + u * (qpos - prev_pos)
+            exact = w.last_table_bounce
+            if exact is not None and exact[0] >= w.t - dt - 1e-12:  # the world's exact bounce, this step
+                bounce_t, bounce_pos = exact[0], exact[1].copy()
+            else:  # interpolate to the instant the ball's bottom touched the surface
+                z0, z1 = prev_z - BALL_RADIUS_M, qpos[2] - BALL_RADIUS_M
+                u = float(np.clip(z0 / (z0 - z1), 0.0, 1.0)) if z0 != z1 else 1.0
+                bounce_t = w.t - dt + u * dt
+                bounce_pos = prev_pos + u * (qpos - prev_pos)
         prev_z = float(qpos[2])
         prev_pos[:] = qpos
         if i % every == 0:

@@ -12,8 +12,16 @@ model's aerodynamic force (drag, Stokes drag, saturating Magnus lift) and spin-d
 ball through `data.xfrc_applied` before every physics step. Google DeepMind's published MuJoCo
 ball (fluidcoef "0.235 0.25 0 1 1") curves a spinning ball several times too much against real
 elite shots; their contact settings are kept as the starting point (1 ms implicitfast steps,
-elliptic cones, solimp "0.98 0.99 0.001"). The ball-table contact is tuned to the model's table
-bounce (`prediction.physics.bounce`) by `sim.contact_fit`; see `WorldConfig` for the match.
+elliptic cones, solimp "0.98 0.99 0.001").
+
+The table bounce is the model's own (`WorldConfig.table_bounce` "model"): `World.step` finds the
+step in which the falling ball's bottom crosses the playing surface over the table and bounces it
+there by `prediction.single.bounce_one` with the world's ball model (`World.ball_model`, so a drawn
+ball's restitution applies), flying it on for the rest of the step; MuJoCo's soft elliptic-cone
+contact bounces sliding impacts too dead (a restitution of ~0.86 instead of 0.958 on the balls of
+play). The ball-table contact, tuned to the model's bounce by `sim.contact_fit`, stays as the
+fallback for what the exact bounce leaves out: edge hits, a ball settling or rolling on the table
+(vertical speed under `table_bounce_min_speed_mps`), or all bounces with table_bounce "contact".
 """
 
 from __future__ import annotations
@@ -28,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from prediction.coefficients import DEFAULT, PhysicsConfig
-from prediction.single import air_acceleration, flight_constants
+from prediction.single import air_acceleration, bounce_one, flight_constants
 from prediction.table import (
     BALL_RADIUS_M,
     HALF_LENGTH_M,
@@ -61,28 +69,39 @@ def mean_restitution(ball: PhysicsConfig) -> float:
 class WorldConfig:
     """Physical parameters of the MuJoCo world (SI units).
 
-    The ball-table contact defaults were fitted by `sim.contact_fit` (python -m sim.contact_fit):
-    over 136 impacts (normal speeds 1-4 m/s, the ball moving at 0-5 m/s along the table,
-    the contact point slipping at 0.5-8 m/s forward, back and sideways: topspin kicks, backspin
-    checks) MuJoCo's bounce differs from the model's (`prediction.physics.bounce`, the identified
-    ball: restitution 0.958, slip gain 0.415, friction 0.286, spin coupling 0.856) by a median
-    (90th percentile) of 0.017 (0.14) in restitution, 0.047 (0.15) m/s in the outgoing tangential
-    velocity, 3.2 (11) rad/s in the outgoing spin and 0.08 (0.31) m/s in the outgoing velocity. A
-    ball without slip comes back with restitution 0.964-0.97 (the model's 0.958: the damping is a
-    compromise, because MuJoCo's soft elliptic cone lowers the restitution of sliding impacts, down
-    to ~0.6 at 1 m/s with 8 m/s of slip, where a friction strong enough to reach the rolling limit
-    raises the normal force early in the contact). MuJoCo's ball is rigid: its friction removes at
-    most the rolling limit 0.4 of the slip (the model's slip gain 0.415) and couples spin to it as a
-    rigid ball; the soft contact's smaller effective radius under penetration makes the spin after
-    the bounce agree to a few percent nonetheless (a median of 3 rad/s). impratio has no effect.
-    Restitutions below 0.86 (`sample_ball` clips at 0.8) bounce at 0.86-0.87: above ~80 1/s of
-    damping MuJoCo's restitution stops falling at normal speeds over 3 m/s.
+    The table bounce is exact by default (`table_bounce` "model", see the module docstring): on 40
+    launcher balls each of the amateur, topspin and backspin distributions the velocity 4 ms after the
+    first bounce differs from the ball model's (`prediction.physics.rollout` from the state 3 ms
+    before it) by a median of 0.002 m/s (90th percentile 0.004), against 0.15-0.34 m/s (0.35-0.58)
+    with MuJoCo's contact; the restitution is the model's (0.95 measured that way, model 0.95, against
+    0.87-0.92 with the contact).
+
+    The ball-table contact (the fallback, or every bounce with `table_bounce` "contact") was fitted by
+    `sim.contact_fit` (python -m sim.contact_fit): over 136 impacts (normal speeds 1-4 m/s, the ball
+    moving at 0-5 m/s along the table, the contact point slipping at 0.5-8 m/s forward, back and
+    sideways: topspin kicks, backspin checks) MuJoCo's bounce differs from the model's
+    (`prediction.physics.bounce`, the identified ball: restitution 0.958, slip gain 0.415, friction
+    0.286, spin coupling 0.856) by a median (90th percentile) of 0.017 (0.14) in restitution, 0.047
+    (0.15) m/s in the outgoing tangential velocity, 3.2 (11) rad/s in the outgoing spin and 0.08 (0.31)
+    m/s in the outgoing velocity. A ball without slip comes back with restitution 0.964-0.97 (the
+    model's 0.958: the damping is a compromise, because MuJoCo's soft elliptic cone lowers the
+    restitution of sliding impacts, down to ~0.6 at 1 m/s with 8 m/s of slip, where a friction strong
+    enough to reach the rolling limit raises the normal force early in the contact). MuJoCo's ball is
+    rigid: its friction removes at most the rolling limit 0.4 of the slip (the model's slip gain 0.415)
+    and couples spin to it as a rigid ball; the soft contact's smaller effective radius under
+    penetration makes the spin after the bounce agree to a few percent nonetheless (a median of 3
+    rad/s). impratio has no effect. Restitutions below 0.86 (`sample_ball` clips at 0.8) bounce at
+    0.86-0.87: above ~80 1/s of damping MuJoCo's restitution stops falling at normal speeds over 3 m/s.
 
     Attributes:
         timestep_s: integration step [s].
         ball: the ball model the world flies (aerodynamics, spin decay, gravity, mass and inertia) and
-            whose table bounce the contact reproduces (restitution through `ball_table_damping_map`,
+            bounces (exactly, or through the contact: restitution through `ball_table_damping_map`,
             the Coulomb cap through `ball_table_friction_scale`).
+        table_bounce: "model": `World.step` bounces the ball on the table by the ball model's
+            `bounce_one`; "contact": MuJoCo's ball-table contact bounces it.
+        table_bounce_min_speed_mps: slower falls onto the table [m/s] (a ball settling or rolling) are
+            left to the contact.
         impratio: MuJoCo's frictional-to-normal impedance ratio of elliptic cones [-]. With solimp
             0.98-0.99 the friction rows' regularisation is already ~1 % of their inverse inertia, so
             the friction is set by its reference damping (`ball_table_friction_damping`) and the bounce
@@ -101,6 +120,8 @@ class WorldConfig:
 
     timestep_s: float = 0.001
     ball: PhysicsConfig = DEFAULT
+    table_bounce: str = "model"
+    table_bounce_min_speed_mps: float = 0.1
     impratio: float = 1.0
     ball_table_stiffness: float = 1_000_000.0
     ball_table_damping_map: tuple[tuple[float, float], ...] = (
@@ -115,6 +136,14 @@ class WorldConfig:
     def __post_init__(self) -> None:
         check_positive(self, "timestep_s", "impratio", "ball_table_stiffness")
         check_range(self, "timestep_s", 1e-5, 0.005)
+        check_range(self, "table_bounce_min_speed_mps", 0.0, 5.0)
+        check(
+            self.table_bounce in ("model", "contact"),
+            self,
+            "table_bounce",
+            "'model' or 'contact'",
+            self.table_bounce,
+        )
         check_range(self, "ball_table_friction_damping", 0.0, 1e4)
         check_range(self, "ball_table_friction_scale", 0.0, 5.0)
         check(isinstance(self.ball, PhysicsConfig), self, "ball", "a PhysicsConfig", self.ball)
@@ -268,6 +297,9 @@ class World:
         robot: the attached arm's spec, or None.
         ball_model: the ball model now flown and bounced (`config.ball` or a variant: `set_ball_model`).
         aero: apply the ball model's aerodynamics in `step` (False: MuJoCo alone, e.g. to tune contacts).
+        exact_bounce: bounce the ball on the table by the ball model in `step` (config.table_bounce
+            "model"); False leaves the bounce to MuJoCo's ball-table contact.
+        last_table_bounce: (time [s], ball centre [m]) of the last exact table bounce since `set_ball`.
     """
 
     def __init__(self, model: mujoco.MjModel, config: WorldConfig, robot: RobotSpec | None) -> None:
@@ -286,6 +318,11 @@ class World:
         self._vel6 = self.data.qvel[self._qvel : self._qvel + 6]
         self._xfrc = self.data.xfrc_applied[self.ball_body]
         self.aero = True
+        self.exact_bounce = config.table_bounce == "model"
+        self.last_table_bounce: tuple[float, FloatArray] | None = None
+        self._rot = np.empty(9)
+        self._dt = float(model.opt.timestep)
+        self._min_vz = config.table_bounce_min_speed_mps
         self.ball_model = config.ball
         self.set_ball_model(config.ball)
         mujoco.mj_forward(model, self.data)
@@ -324,6 +361,7 @@ class World:
         self.data.qvel[qv : qv + 3] = v
         self.data.qvel[qv + 3 : qv + 6] = w  # identity orientation: body frame == world frame
         self.data.qacc_warmstart[qv : qv + 6] = 0.0
+        self.last_table_bounce = None
         self.apply_air()
         mujoco.mj_forward(self.model, self.data)
 
@@ -356,18 +394,68 @@ class World:
 
     def step(self, n: int = 1) -> None:
         """Advance the physics by `n` timesteps, the ball's air force and spin-decay torque set for the
-        state at the start of each."""
+        state at the start of each; with `exact_bounce`, a step in which the ball falls onto the table
+        bounces it by the ball model (`_table_bounce`)."""
         model, data = self.model, self.data
-        if not self.aero:
+        if not self.aero and not self.exact_bounce:
             self._xfrc[:] = 0.0
             mujoco.mj_step(model, data, nstep=n)
             return
+        qp, qv = self._qpos, self._qvel
+        r = BALL_RADIUS_M
         for _ in range(n):
-            self.apply_air()
-            mujoco.mj_step(model, data)
+            if self.aero:
+                self.apply_air()
+            else:
+                self._xfrc[:] = 0.0
+            z0 = float(data.qpos[qp + 2])
+            if self.exact_bounce and z0 >= r:
+                before = [*data.qpos[qp : qp + 3].tolist(), *data.qvel[qv : qv + 3].tolist()]
+                mujoco.mj_step(model, data)
+                if data.qpos[qp + 2] < r and data.qvel[qv + 2] < -self._min_vz:
+                    self._table_bounce(before)
+            else:
+                mujoco.mj_step(model, data)
+
+    def _table_bounce(self, before: list[float]) -> None:
+        """The step from `before` (position, velocity) took the ball's bottom through the table's
+        surface: if it crossed over the table, bounce the ball at the crossing by `bounce_one` with
+        `ball_model` and fly it on for the rest of the step (the step's own acceleration kept)."""
+        data, qp, qv, r, dt = self.data, self._qpos, self._qvel, BALL_RADIUS_M, self._dt
+        p1, v1 = data.qpos[qp : qp + 3].tolist(), data.qvel[qv : qv + 3].tolist()
+        f = (before[2] - r) / (before[2] - p1[2])  # share of the step before the crossing
+        pc = [before[i] + f * (p1[i] - before[i]) for i in range(3)]
+        if abs(pc[0]) > HALF_LENGTH_M or abs(pc[1]) > HALF_WIDTH_M:
+            return  # off the table (an edge hit): MuJoCo's contact
+        vc = [before[3 + i] + f * (v1[i] - before[3 + i]) for i in range(3)]
+        rot = self._rot
+        mujoco.mju_quat2Mat(rot, data.qpos[qp + 3 : qp + 7])
+        bx, by, bz = data.qvel[qv + 3 : qv + 6].tolist()
+        rxx, rxy, rxz, ryx, ryy, ryz, rzx, rzy, rzz = rot.tolist()
+        w = [rxx * bx + rxy * by + rxz * bz, ryx * bx + ryy * by + ryz * bz, rzx * bx + rzy * by + rzz * bz]
+        out = bounce_one([*vc, *w], self.ball_model)
+        rest = (1.0 - f) * dt
+        acc = [(v1[i] - before[3 + i]) / dt for i in range(3)]
+        for i in range(3):
+            data.qvel[qv + i] = out[i] + acc[i] * rest
+            data.qpos[qp + i] = pc[i] + out[i] * rest
+        data.qpos[qp + 2] = r + max(out[2] * rest, 0.0) + 1e-7  # above the surface: no active contact
+        wx, wy, wz = out[3:6]  # back into the body frame: b = R^T w
+        data.qvel[qv + 3] = rxx * wx + ryx * wy + rzx * wz
+        data.qvel[qv + 4] = rxy * wx + ryy * wy + rzy * wz
+        data.qvel[qv + 5] = rxz * wx + ryz * wy + rzz * wz
+        # data.contact: the ball touching the table at the crossing (as MuJoCo's contact would list it,
+        # for `ball_contacts` and callers that look at data.ncon); the next mj_step recomputes it
+        after = data.qpos[qp : qp + 3].copy()
+        data.qpos[qp : qp + 3] = (pc[0], pc[1], r - 1e-6)
+        mujoco.mj_kinematics(self.model, data)
+        mujoco.mj_collision(self.model, data)
+        data.qpos[qp : qp + 3] = after
+        self.last_table_bounce = (float(data.time) - (1.0 - f) * dt, np.array(pc))
 
     def ball_contacts(self) -> list[tuple[str, FloatArray]]:
-        """Names of the geoms the ball touches now, with the contact positions [m]."""
+        """Names of the geoms the ball touches now, with the contact positions [m] (after an exact table
+        bounce, `step`, the table at the bounce point)."""
         out = []
         for i in range(self.data.ncon):
             con = self.data.contact[i]

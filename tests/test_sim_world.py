@@ -57,8 +57,8 @@ def test_drop_test_rebounds_with_the_identified_restitution():
 
     The recorded balls are livelier than the ITTF rule (a 305 mm drop rebounds to 230-260 mm, normal
     restitution ~0.87-0.93): the data's restitution, 0.958, lies above that range, and the world
-    follows the data. MuJoCo's contact bounces a ball without slip slightly livelier (~0.967) than
-    the model, the price of matching sliding impacts too (see `WorldConfig`).
+    follows the data. The world bounces by the model (`WorldConfig.table_bounce`); the restitution
+    measured from the velocities one step either side of the contact reads ~0.004 low (gravity).
     """
     height, restitution = drop_rebound()
     target_e, target_h = mean_restitution(DEFAULT), model_rebound()
@@ -69,15 +69,14 @@ def test_drop_test_rebounds_with_the_identified_restitution():
 
 @pytest.mark.parametrize("e", [0.88, 0.92, 0.99])
 def test_a_drawn_balls_restitution_reaches_the_contact(e):
-    """set_ball_model with another restitution re-tunes the ball-table damping at run time (the tuned
-    map): the drop test then rebounds with that restitution, up to 0.025 livelier (the map is fitted
-    over sliding impacts too, which MuJoCo bounces deader; a drop does not slide)."""
+    """set_ball_model with another restitution changes the world's bounce at run time: the drop test
+    then rebounds with that restitution (within 0.01; the exact bounce uses `World.ball_model`)."""
     ball = dataclasses.replace(DEFAULT, restitution_speeds_mps=(1.0,), restitution_values=(e,))
     world = build_world()
     world.set_ball_model(ball)
     _, restitution = drop_rebound(world=world)
     print(f"target {e:.3f}: restitution {restitution:.3f}")
-    assert -0.005 <= restitution - e <= 0.025
+    assert abs(restitution - e) <= 0.01
 
 
 def test_the_world_flies_the_ball_model():
@@ -94,9 +93,10 @@ def test_the_world_flies_the_ball_model():
 
 
 def test_first_bounce_agrees_with_the_model_for_amateur_balls():
-    """For 40 seeded amateur launcher balls MuJoCo's first table bounce lies a median of < 5 mm and at
-    most 8 mm (1.5 ms) from the model's (`prediction.physics.first_bounce`): what is left is MuJoCo's
-    semi-implicit Euler at 1 ms against the model's RK4."""
+    """For 40 seeded amateur launcher balls MuJoCo's first table bounce (the world's exact bounce, at
+    the instant its bottom crosses the surface) lies a median of < 6 mm and at most 8 mm (1.5 ms) from
+    the model's (`prediction.physics.first_bounce`): what is left is MuJoCo's semi-implicit Euler at
+    1 ms against the model's RK4."""
     balls = launch("amateur", 40, seed=11)
     t, pos = ph.first_bounce(*(np.array([getattr(b, k) for b in balls]) for k in ("pos", "vel", "spin")))
     dist, dt = [], []
@@ -108,7 +108,7 @@ def test_first_bounce_agrees_with_the_model_for_amateur_balls():
             dt.append(abs(t[i] - f.first_bounce_t))
     print(f"{len(dist)} bounces: median {1000 * np.median(dist):.1f} mm, max {1000 * np.max(dist):.1f} mm")
     assert len(dist) >= 30
-    assert np.median(dist) < 0.005 and np.max(dist) < 0.008 and np.max(dt) < 0.0015
+    assert np.median(dist) < 0.006 and np.max(dist) < 0.008 and np.max(dt) < 0.0015
 
 
 def throw(
@@ -116,8 +116,8 @@ def throw(
 ) -> tuple[float, np.ndarray, float]:
     """Throw the same ball with `spin`: (first bounce x [m], bounce pos [m], share of the speed along x
     kept by the bounce [-]); MuJoCo's bounce lies within 1 cm of the model's and its velocity along x
-    after it within 0.3 m/s of the model's (MuJoCo's soft contact rolls on a radius shortened by
-    its penetration, so it sees a little less slip than the model)."""
+    after it within 0.3 m/s of the model's (the bounce is the model's; what is left is the air over
+    the 10 ms the share is measured over and Euler against RK4)."""
     ball = Ball(pos=np.array(pos, float), vel=np.array(vel, float), spin=np.array(spin, float))
     flight = fly(ball, duration_s=0.8, sample_dt_s=0.001, stop_at="none")
     assert flight.events[0].kind == "bounce_robot"
@@ -263,8 +263,9 @@ def test_bad_config_is_rejected():
 
 def test_the_tuned_contact_bounces_like_the_model():
     """Over sim.contact_fit's impact grid (no gravity, no air) MuJoCo's table bounce with the default
-    contact agrees with `prediction.physics.bounce` as WorldConfig's docstring says: median errors
-    below 0.03 in restitution, 0.08 m/s in tangential velocity and 6 rad/s in spin."""
+    contact (the fallback of the exact bounce, or all bounces with table_bounce "contact") agrees
+    with `prediction.physics.bounce` as WorldConfig's docstring says: median errors below 0.03 in
+    restitution, 0.08 m/s in tangential velocity and 6 rad/s in spin."""
     from sim.contact_fit import ContactParams, bounce_world, compare
 
     match, _ = compare(bounce_world(), ContactParams.of(WorldConfig()))
@@ -272,3 +273,35 @@ def test_the_tuned_contact_bounces_like_the_model():
     assert match.restitution_median < 0.03
     assert match.tangential_median < 0.08
     assert match.spin_median < 6.0
+
+
+@pytest.mark.parametrize("distribution", ["amateur", "topspin", "backspin"])
+def test_the_world_bounces_like_the_model_on_balls_of_play(distribution):
+    """On launcher balls the velocity 4 ms after the first table bounce equals the ball model's
+    (`physics.rollout` from the world's state 3 ms before it) to a median of < 0.01 m/s and at most
+    0.02 m/s: the bounce is exact; MuJoCo's contact alone was off by a median of 0.15-0.34 m/s."""
+    cfg = dataclasses.replace(DEFAULT, dt_s=0.001)
+    errors = []
+    for ball in launch(distribution, 12, seed=0):
+        f = fly(ball, duration_s=1.0, sample_dt_s=0.001, stop_at="none")
+        if np.isnan(f.first_bounce_t):
+            continue
+        i = int(np.searchsorted(f.times, f.first_bounce_t))
+        j0, j1 = i - 3, i + 4
+        roll = ph.rollout(f.pos[j0], f.vel[j0], f.spin[j0], duration_s=0.0075, cfg=cfg)
+        k = int(np.argmin(np.abs(roll.times - (f.times[j1] - f.times[j0]))))
+        errors.append(np.linalg.norm(f.vel[j1] - roll.vel[0, k]))
+    print(
+        f"{distribution}: {len(errors)} bounces, median {np.median(errors):.4f} m/s, max {np.max(errors):.4f}"
+    )
+    assert len(errors) >= 8
+    assert np.median(errors) < 0.01 and np.max(errors) < 0.02
+
+
+def test_contact_bounce_is_still_available():
+    """table_bounce "contact" leaves the bounce to MuJoCo's contact: a drop still rebounds near the
+    model's restitution (the drop does not slide, where the tuned contact matches best)."""
+    _, restitution = drop_rebound(WorldConfig(table_bounce="contact"))
+    assert abs(restitution - mean_restitution(DEFAULT)) <= 0.015
+    with pytest.raises(ConfigError, match="table_bounce"):
+        WorldConfig(table_bounce="exact")
