@@ -71,7 +71,7 @@ class EstimatorConfig:
     bounce_vel_std_mps: float = 0.15
     bounce_spin_std_radps: float = 20.0
     init_vel_std_mps: float = 0.5
-    init_spin_std_radps: float = 400.0
+    init_spin_std_radps: float = 250.0
     init_points: int = 4
     default_obs_std_m: float = 0.002
     min_obs_std_m: float = 0.0005
