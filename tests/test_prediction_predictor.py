@@ -29,6 +29,13 @@ def flights():
     return generate(DatasetConfig(n=6, seed=901, randomise=RandomisationConfig(spread=False)))
 
 
+def _hittable(flights: list) -> list:
+    """The flights that cross the hitting plane above the table's height (others drop past its end)."""
+    out = [tr for tr in flights if np.isfinite(tr.hit_t) and tr.hit_pos[2] > 0.0]
+    assert out, "no flight of the fixture crosses the hitting plane above the table"
+    return out
+
+
 def _zero_networks() -> lstm.DualLSTM:
     """Networks whose every correction is zero (head weights, bias and output mean zero)."""
     model = lstm.DualLSTM()
@@ -54,9 +61,7 @@ def test_physics_prediction_crosses_the_hitting_plane_near_the_truth(flights):
     20 ms of the true one, and the message's arrays are consistent (the worlds draw the table friction
     +-20 %, and the identified bounce slides at its Coulomb cap: a prediction made through the bounce
     misses by up to ~7 cm)."""
-    for tr in flights:
-        if np.isnan(tr.hit_t):
-            continue
+    for tr in _hittable(flights):
         pred = Predictor(PredictorConfig(mode="physics"))
         p = _stream(pred, tr, tr.hit_t - 0.2)
         assert p is not None and p.model == "physics" and p.version == "physics-1"
@@ -69,7 +74,7 @@ def test_physics_prediction_crosses_the_hitting_plane_near_the_truth(flights):
 
 def test_hybrid_with_networks_off_is_the_physics_model(flights):
     """With every correction zero the hybrid prediction is the physics one, before and after the bounce."""
-    tr = next(t for t in flights if np.isfinite(t.hit_t))
+    tr = _hittable(flights)[0]
     zero = _zero_networks()
     for until in (tr.bounce_t - 0.05, tr.hit_t - 0.05):
         a = Predictor(PredictorConfig(mode="physics"))

@@ -74,13 +74,13 @@ def test_physics_mode_scores_its_own_model_with_small_errors():
 def test_physics_mode_learns_the_spin_of_a_spinning_flight():
     """On a topspin flight (-60 rad/s) of its own model, physics mode's median error stays below 5, 15
     and 25 mm at 100, 200 and 300 ms (the longest leads cross the bounce, where the friction's grip
-    turns the spin's error into a rebound error) and the spin estimate's median error below 30 rad/s
-    (the prior is 0 +- 400 rad/s)."""
+    turns the spin's error into a rebound error) and the spin estimate's median error before the
+    bounce below 40 rad/s (the prior is 0 +- 250 rad/s; the saturating lift hides the spin's size)."""
     track, _ = flight([0.0, -60.0, 0.0])
     s = te.score([track], modes=("physics",))
     for lead, limit in zip(te.LEADS_MS, (5.0, 15.0, 25.0), strict=True):
         assert np.median(s.error_mm["physics"][s.lead_ms == lead]) < limit
-    assert np.median(s.spin_error_radps) < 30.0
+    assert np.median(s.spin_error_radps) < 40.0
 
 
 def test_jittered_timestamps_still_score_finite_errors():
