@@ -71,7 +71,7 @@ def vector(where: str, key: str, value: Any, length: int) -> FloatArray:
     return np.array(value, dtype=np.float64)
 
 
-def json_lines(path: str | Path, what: str) -> list[tuple[int, str, dict[str, Any]]]:
+def json_lines(path: str | Path, what: str, items: str = "lines") -> list[tuple[int, str, dict[str, Any]]]:
     """(line number, "FILE:line N", object) for each non-blank, non-comment line of a JSON Lines file."""
     p = Path(path)
     try:
@@ -80,27 +80,31 @@ def json_lines(path: str | Path, what: str) -> list[tuple[int, str, dict[str, An
         raise InputError(f"{p}: cannot read {what} file ({exc.strerror})") from exc
     except UnicodeDecodeError as exc:
         raise InputError(f"{p}: not a UTF-8 text file") from exc
-    out = []
-    for i, text in enumerate(lines, start=1):
-        if not text.strip() or text.lstrip().startswith("#"):
-            continue
-        where = f"{p}:line {i}"
-        try:
-            obj = json.loads(text, parse_constant=lambda c: float(c))
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{where}: not valid JSON ({exc.msg} at column {exc.colno})") from exc
-        if not isinstance(obj, dict):
-            raise InputError(f"{where}: expected a JSON object, got {type(obj).__name__}")
-        out.append((i, where, obj))
+    out = [
+        (i, f"{p}:line {i}", json_object(text, f"{p}:line {i}"))
+        for i, text in enumerate(lines, start=1)
+        if text.strip() and not text.lstrip().startswith("#")
+    ]
     if not out:
-        raise InputError(f"{p}: the {what} file holds nothing")
+        raise InputError(f"{p}: the {what} file holds no {items}")
     return out
+
+
+def json_object(text: str, where: str) -> dict[str, Any]:
+    """One JSON object from one line (NaN and Infinity read as floats, and refused later as non-finite)."""
+    try:
+        obj = json.loads(text, parse_constant=lambda c: float(c))
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{where}: not valid JSON ({exc.msg} at column {exc.colno})") from exc
+    if not isinstance(obj, dict):
+        raise InputError(f"{where}: expected a JSON object, got {type(obj).__name__}")
+    return obj
 
 
 def read_events(path: str | Path) -> list[Event]:
     """All events of an events file, in file order."""
     events = []
-    for i, where, obj in json_lines(path, "events"):
+    for i, where, obj in json_lines(path, "events", "events"):
         missing = sorted({"type", "t", "pos", "vel_out", "spin_out"} - set(obj))
         if missing:
             raise InputError(f"{where}: missing key(s) {missing}")

@@ -20,7 +20,6 @@ spin; a launcher rig measures it before).
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -32,6 +31,7 @@ from numpy.typing import NDArray
 
 from prediction.lstm import DualLSTM
 from prediction.predictor import Predictor, PredictorConfig, load_networks
+from prediction.recorded import json_lines
 from ttbot.errors import InputError
 
 FloatArray = NDArray[np.float64]
@@ -96,14 +96,8 @@ def _number(where: str, what: str, v: Any) -> float:
     return f
 
 
-def parse_track(text: str, where: str, line: int) -> RecordedTrack:
-    """One track from one JSON line; `where` ("file:line N") prefixes every error, `line` is N."""
-    try:
-        obj = json.loads(text, parse_constant=float)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{where}: not valid JSON ({exc.msg} at column {exc.colno})") from exc
-    if not isinstance(obj, dict):
-        raise InputError(f"{where}: expected a JSON object, got {type(obj).__name__}")
+def parse_track(obj: dict[str, Any], where: str, line: int) -> RecordedTrack:
+    """One track from one JSON object; `where` ("file:line N") prefixes every error, `line` is N."""
     missing = [k for k in ("t", "pos") if k not in obj]
     if missing:
         raise InputError(f"{where}: missing key(s) {missing}")
@@ -139,21 +133,7 @@ def parse_track(text: str, where: str, line: int) -> RecordedTrack:
 
 def read_tracks(path: str | Path) -> list[RecordedTrack]:
     """All tracks of a tracks file, in order; raises `InputError` (file:line N) on the first bad line."""
-    p = Path(path)
-    try:
-        lines = p.read_text().splitlines()
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read tracks file ({exc.strerror})") from exc
-    except UnicodeDecodeError as exc:
-        raise InputError(f"{p}: not a UTF-8 text file") from exc
-    tracks = [
-        parse_track(line, f"{p}:line {i}", i)
-        for i, line in enumerate(lines, start=1)
-        if line.strip() and not line.lstrip().startswith("#")
-    ]
-    if not tracks:
-        raise InputError(f"{p}: the tracks file holds no tracks")
-    return tracks
+    return [parse_track(obj, where, i) for i, where, obj in json_lines(path, "tracks", "tracks")]
 
 
 def recorded_bounce_t(track: RecordedTrack, max_z_m: float = BOUNCE_MAX_Z_M) -> float:
