@@ -134,15 +134,17 @@ def _lift_jacobians(
     da_L/dv = k [w]x + (w x v) dk/dv^T,   dk/dv = k^2 alpha |w| / (k_m |v|^3) v,
     da_L/dw = -k [v]x + (w x v) dk/dw^T,  dk/dw = -k^2 alpha / (k_m |v| |w|) w.
     """
-    spin = float(np.linalg.norm(w))
+    wx, wy, wz = float(w[0]), float(w[1]), float(w[2])
+    spin = math.sqrt(wx * wx + wy * wy + wz * wz)
     k = ph.magnus_gain(speed, spin)
     ja_v, ja_w = k * _skew(w), -k * _skew(v)
     alpha = ph.ball_radius_m * ph.lift_saturation
     if alpha and speed > 1e-9 and spin > 1e-9 and ph.k_magnus > 0:
-        lift = np.cross(w, v)
+        vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
+        lift = np.array([wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx])
         c = k * k * alpha / ph.k_magnus
-        ja_v = ja_v + np.outer(lift, c * spin / speed**3 * v)
-        ja_w = ja_w - np.outer(lift, c / (speed * spin) * w)
+        ja_v += np.outer(lift, (c * spin / speed**3) * v)
+        ja_w -= np.outer(lift, (c / (speed * spin)) * w)
     return ja_v, ja_w
 
 
