@@ -57,6 +57,7 @@ class TrialsConfig:
     perception_latency_s: float = 0.010
     actuation_latency_s: float = 0.005
     timeout_s: float = 60.0
+    ball_spread: bool = False
 
     def __post_init__(self) -> None:
         check(self.n >= 1, self, "n", "at least 1", self.n)
@@ -224,7 +225,7 @@ def run_chunk(
             robots.load(config.robot),
             perception.rig.load_rig(config.rig or None),
             config.camera_mode,
-            TrialConfig(latency=latency),
+            TrialConfig(latency=latency, ball_spread=config.ball_spread),
         )
         sim = SimNode(bus, world, timeout_s=config.timeout_s)
         nodes = _Nodes(config, config.node_config(prefix), bus, port)

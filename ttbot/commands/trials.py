@@ -35,6 +35,12 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
     p.add_argument(
         "--report", default="", help="write the JSON, a per-trial CSV and PNG plots to this folder"
     )
+    p.add_argument(
+        "--ball-spread",
+        action="store_true",
+        help="draw each trial's ball from the identified ball's spread of lift and restitution "
+        "(default: the mean ball)",
+    )
     p.add_argument("--video", default="", help="render the trials from a broadcast camera to this MP4 file")
     p.add_argument("--json", action="store_true", help="print the statistics as one JSON object, last line")
     p.set_defaults(func=_trials)
@@ -73,6 +79,7 @@ def _trials(args: argparse.Namespace) -> int:
         processes=args.processes,
         zenoh_config=args.zenoh_config,
         prefix=args.prefix,
+        ball_spread=args.ball_spread,
     )
     if args.video:  # the trials are played once, in this process, and filmed
         from ttbot.video import record_video
