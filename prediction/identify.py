@@ -35,7 +35,7 @@ from scipy.optimize import least_squares
 
 from prediction import physics as ph
 from prediction.coefficients import PhysicsConfig
-from prediction.recorded import Event, consecutive
+from prediction.recorded import Event, consecutive, first_bounce_bottom
 from ttbot.errors import InputError
 
 FloatArray = NDArray[np.float64]
@@ -84,12 +84,10 @@ def regular_times(t: FloatArray) -> FloatArray:
 
 
 def first_bounce_index(pos: FloatArray) -> int | None:
-    """Index of the lowest sample at a track's first bounce (z < 0.06 m, falling then rising), or None."""
-    z = pos[:, 2]
-    for i in range(1, len(z) - 1):
-        if z[i] < 0.06 and z[i] <= z[i - 1] and z[i] < z[i + 1]:
-            return i
-    return None
+    """Index of the lowest sample at a track's first bounce (z < 0.06 m, falling then rising; the last of
+    a run of equal lowest heights), or None (`recorded.first_bounce_bottom`)."""
+    bottom = first_bounce_bottom(pos[:, 2])
+    return None if bottom is None else bottom[1]
 
 
 def track_segment(t: FloatArray, pos: FloatArray, spin: FloatArray, name: str = "", min_points: int = 10) -> (

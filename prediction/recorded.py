@@ -130,6 +130,18 @@ def read_events(path: str | Path) -> list[Event]:
     return events
 
 
+def first_bounce_bottom(z: FloatArray, max_z_m: float = 0.06) -> tuple[int, int] | None:
+    """The lowest samples of a recorded track's first bounce: (first, last) index of the first local
+    minimum of the heights `z` [m] below `max_z_m` where z stops falling and starts rising (a run of
+    equal heights at the bottom is one minimum); None if the track has none."""
+    dz = np.diff(np.asarray(z, dtype=np.float64))
+    moving = np.flatnonzero(dz != 0.0)
+    for a, b in zip(moving[:-1], moving[1:], strict=True):
+        if dz[a] < 0.0 < dz[b] and z[a + 1] < max_z_m:
+            return int(a + 1), int(b)
+    return None
+
+
 def consecutive(events: list[Event]) -> list[tuple[Event, Event]]:
     """Pairs of consecutive events of one rally, the second a table bounce and the first not the net:
     a free flight from the first event's state to the bounce."""

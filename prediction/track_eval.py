@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from prediction.lstm import DualLSTM
 from prediction.predictor import Predictor, PredictorConfig, load_networks
-from prediction.recorded import json_lines
+from prediction.recorded import first_bounce_bottom, json_lines
 from ttbot.errors import InputError
 
 FloatArray = NDArray[np.float64]
@@ -140,13 +140,8 @@ def recorded_bounce_t(track: RecordedTrack, max_z_m: float = BOUNCE_MAX_Z_M) -> 
     """The recorded first bounce [s]: the first local minimum of z below `max_z_m` [m] where z stops
     falling and starts rising (a run of equal heights at the bottom counts as one minimum, timed at
     its middle); NaN if the track has none."""
-    z, t = track.pos[:, 2], track.t
-    dz = np.diff(z)
-    moving = np.flatnonzero(dz != 0.0)
-    for a, b in zip(moving[:-1], moving[1:], strict=True):
-        if dz[a] < 0.0 < dz[b] and z[a + 1] < max_z_m:
-            return float(0.5 * (t[a + 1] + t[b]))
-    return math.nan
+    bottom = first_bounce_bottom(track.pos[:, 2], max_z_m)
+    return math.nan if bottom is None else float(0.5 * (track.t[bottom[0]] + track.t[bottom[1]]))
 
 
 class Scores(NamedTuple):
