@@ -133,9 +133,6 @@ class PhysicsConfig:
 
 MODELS_DIR = Path(__file__).parent / "models"
 SHIPPED_BALL = MODELS_DIR / "ball.toml"
-TEXTBOOK = PhysicsConfig()
-"""The field defaults: MuJoCo's fluid ball with Google DeepMind's coefficients (never held against a real
-ball)."""
 DEFAULT = load(PhysicsConfig, SHIPPED_BALL)
 """The identified ball (prediction/models/ball.toml, its card ball.card.json): what the world and the
 predictor fly by default."""

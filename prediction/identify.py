@@ -333,7 +333,7 @@ def robust_std(x: FloatArray) -> float:
 def spreads(flights: EventFlights, cfg: PhysicsConfig) -> tuple[float, float]:
     """Robust spread of (restitution, relative lift) over the flights: each bounce's own restitution
     (recorded v_z out / flown v_z in) against the model's, and each flight's lift scale that lands it
-    nearest its bounce (a golden-section search per flight) around 1. Tracker errors count as spread:
+    nearest its bounce (the best of 19 scales from 0.2 to 2) around 1. Tracker errors count as spread:
     these are upper bounds."""
     ok, v_in, _ = impacts(flights, cfg)
     e_rec = np.array([flights.after[i].vel[2] for i in ok]) / np.maximum(-v_in[:, 2], 1e-6)
@@ -381,9 +381,9 @@ def _pct(x: FloatArray, q: float, scale: float = 1.0) -> float | None:
 def _flight_report(flights: EventFlights, segments: Sequence[Segment], cfg: PhysicsConfig) -> dict:
     out: dict = {"events": len(flights)}
     if len(flights):
-        e = landing_errors(flights, cfg)
-        ref = landing_errors(flights, REFERENCE)
         cr = landing(flights, cfg)
+        e = np.linalg.norm(cr.pos[:, :2] - flights.bounce_pos[:, :2], axis=1)
+        ref = landing_errors(flights, REFERENCE)
         first = np.array([k.split(">")[0] for k in flights.kinds])
         out |= {
             "bounce_xy_cm_median": _pct(e, 50, 100),
@@ -447,12 +447,11 @@ def identify(
     train_f, val_f = flights.subset(~ev_val), flights.subset(ev_val)
     train_s = [s for s, v in zip(segments, seg_val, strict=True) if not v]
     val_s = [s for s, v in zip(segments, seg_val, strict=True) if v]
-    bounce_train = np.array([a.kind != "net" for a, _ in pairs], dtype=bool) & ~ev_val
     kw = fit_spin_decay([p for p, v in zip(pairs, ev_val, strict=True) if not v])
     cfg = fit_flight(train_f, train_s, replace(base, spin_decay_per_s=kw), event_weight=event_weight)
     before = cfg
-    if bounce_train.any():
-        cfg = fit_bounce(flights.subset(bounce_train), cfg)
+    if len(train_f):  # every flight ends in a recorded bounce (`consecutive`)
+        cfg = fit_bounce(train_f, cfg)
     e_spread, l_spread = spreads(train_f, cfg) if len(train_f) else (0.0, 0.0)
     cfg = replace(cfg, restitution_spread=round(e_spread, 4), lift_spread=round(l_spread, 4))
     report = {
