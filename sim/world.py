@@ -287,6 +287,15 @@ def scene_xml(config: WorldConfig) -> str:
 _VIS = 'material="white" contype="0" conaffinity="0"'
 
 
+def _rotate(q: list[float], v: list[float]) -> list[float]:
+    """v [3] rotated by the unit quaternion q = (w, x, y, z): v + q_w t + q_v x t with t = 2 q_v x v
+    (a free joint's angular velocity is in the body frame; R(q) b is the world-frame spin)."""
+    q0, q1, q2, q3 = q
+    x, y, z = v
+    tx, ty, tz = 2.0 * (q2 * z - q3 * y), 2.0 * (q3 * x - q1 * z), 2.0 * (q1 * y - q2 * x)
+    return [x + q0 * tx + q2 * tz - q3 * ty, y + q0 * ty + q3 * tx - q1 * tz, z + q0 * tz + q1 * ty - q2 * tx]
+
+
 class World:
     """A compiled MuJoCo world with ball accessors; `step` flies the ball by `ball_model`.
 
@@ -320,10 +329,8 @@ class World:
         self.aero = True
         self.exact_bounce = config.table_bounce == "model"
         self.last_table_bounce: tuple[float, FloatArray] | None = None
-        self._rot = np.empty(9)
         self._dt = float(model.opt.timestep)
         self._min_vz = config.table_bounce_min_speed_mps
-        self.ball_model = config.ball
         self.set_ball_model(config.ball)
         mujoco.mj_forward(model, self.data)
 
@@ -368,9 +375,7 @@ class World:
     def ball_state(self) -> BallState:
         """The ball's state now; spin is rotated from MuJoCo's body frame into the world frame."""
         qp, qv = self._qpos, self._qvel
-        rot = np.empty(9)
-        mujoco.mju_quat2Mat(rot, self.data.qpos[qp + 3 : qp + 7])
-        spin_world = rot.reshape(3, 3) @ self.data.qvel[qv + 3 : qv + 6]
+        spin_world = np.array(_rotate(self._quat.tolist(), self._vel6[3:].tolist()))
         return BallState(
             t=self.t, pos=self.data.qpos[qp : qp + 3], vel=self.data.qvel[qv : qv + 3], spin=spin_world
         )
@@ -381,13 +386,8 @@ class World:
         if not self.aero:
             self._xfrc[:] = 0.0
             return
-        vx, vy, vz, bx, by, bz = self._vel6.tolist()
-        q0, q1, q2, q3 = self._quat.tolist()
-        # world-frame spin w = R(q) b (a free joint's angular velocity is in the body frame)
-        tx, ty, tz = 2.0 * (q2 * bz - q3 * by), 2.0 * (q3 * bx - q1 * bz), 2.0 * (q1 * by - q2 * bx)
-        wx = bx + q0 * tx + q2 * tz - q3 * ty
-        wy = by + q0 * ty + q3 * tx - q1 * tz
-        wz = bz + q0 * tz + q1 * ty - q2 * tx
+        vx, vy, vz = self._vel6[:3].tolist()
+        wx, wy, wz = _rotate(self._quat.tolist(), self._vel6[3:].tolist())
         ax, ay, az = air_acceleration(vx, vy, vz, wx, wy, wz, self._air)
         m, k = self._mass, self._spin_torque
         self._xfrc[:] = (m * ax, m * ay, m * az, k * wx, k * wy, k * wz)
@@ -404,10 +404,7 @@ class World:
         qp, qv = self._qpos, self._qvel
         r = BALL_RADIUS_M
         for _ in range(n):
-            if self.aero:
-                self.apply_air()
-            else:
-                self._xfrc[:] = 0.0
+            self.apply_air()
             z0 = float(data.qpos[qp + 2])
             if self.exact_bounce and z0 >= r:
                 before = [*data.qpos[qp : qp + 3].tolist(), *data.qvel[qv : qv + 3].tolist()]
@@ -428,22 +425,15 @@ class World:
         if abs(pc[0]) > HALF_LENGTH_M or abs(pc[1]) > HALF_WIDTH_M:
             return  # off the table (an edge hit): MuJoCo's contact
         vc = [before[3 + i] + f * (v1[i] - before[3 + i]) for i in range(3)]
-        rot = self._rot
-        mujoco.mju_quat2Mat(rot, data.qpos[qp + 3 : qp + 7])
-        bx, by, bz = data.qvel[qv + 3 : qv + 6].tolist()
-        rxx, rxy, rxz, ryx, ryy, ryz, rzx, rzy, rzz = rot.tolist()
-        w = [rxx * bx + rxy * by + rxz * bz, ryx * bx + ryy * by + ryz * bz, rzx * bx + rzy * by + rzz * bz]
-        out = bounce_one([*vc, *w], self.ball_model)
+        q = self._quat.tolist()
+        out = bounce_one([*vc, *_rotate(q, data.qvel[qv + 3 : qv + 6].tolist())], self.ball_model)
         rest = (1.0 - f) * dt
         acc = [(v1[i] - before[3 + i]) / dt for i in range(3)]
         for i in range(3):
             data.qvel[qv + i] = out[i] + acc[i] * rest
             data.qpos[qp + i] = pc[i] + out[i] * rest
         data.qpos[qp + 2] = r + max(out[2] * rest, 0.0) + 1e-7  # above the surface: no active contact
-        wx, wy, wz = out[3:6]  # back into the body frame: b = R^T w
-        data.qvel[qv + 3] = rxx * wx + ryx * wy + rzx * wz
-        data.qvel[qv + 4] = rxy * wx + ryy * wy + rzy * wz
-        data.qvel[qv + 5] = rxz * wx + ryz * wy + rzz * wz
+        data.qvel[qv + 3 : qv + 6] = _rotate([q[0], -q[1], -q[2], -q[3]], out[3:6])  # back: b = R^T w
         # data.contact: the ball touching the table at the crossing (as MuJoCo's contact would list it,
         # for `ball_contacts` and callers that look at data.ncon); the next mj_step recomputes it
         after = data.qpos[qp : qp + 3].copy()
