@@ -3,9 +3,9 @@
 `DEFAULT`, what the predictor, the planner and the MuJoCo world fly by default, is the ball identified
 from real recorded flights by `ttbot identify` (`prediction.identify`): prediction/models/ball.toml,
 with its card ball.card.json (the data, the command, the residuals on the training and validation
-splits). Replace that file, or load another with `ttbot.config.load(PhysicsConfig, path)`, to fly a
-ball identified on your own table. `PhysicsConfig()`'s field defaults are the model this project
-started from (MuJoCo's fluid ball with Google DeepMind's coefficients, C_D 0.47 and a linear Magnus
+splits). To fly a ball identified on your own table, give its file to any command
+(`--ball-model FILE`), set $TTBOT_BALL_MODEL, or load it with `ttbot.config.load(PhysicsConfig, path)`.
+`PhysicsConfig()`'s field defaults are the model this project started from (MuJoCo's fluid ball with Google DeepMind's coefficients, C_D 0.47 and a linear Magnus
 term C_M 0.5, which curves spinning balls several times too much); tests use them as a fixed,
 data-independent ball. Published ranges as a sanity check: C_D 0.40-0.55, table restitution
 0.88-0.95, friction 0.1-0.25.
@@ -14,6 +14,7 @@ data-independent ball. Published ranges as a sanity check: C_D 0.40-0.55, table 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -133,6 +134,16 @@ class PhysicsConfig:
 
 MODELS_DIR = Path(__file__).parent / "models"
 SHIPPED_BALL = MODELS_DIR / "ball.toml"
-DEFAULT = load(PhysicsConfig, SHIPPED_BALL)
-"""The identified ball (prediction/models/ball.toml, its card ball.card.json): what the world and the
-predictor fly by default."""
+BALL_MODEL_ENV = "TTBOT_BALL_MODEL"
+"""Environment variable naming another ball model file (TOML/YAML of `PhysicsConfig` fields) to fly by
+default instead of the shipped one; read once, at import (`ttbot --ball-model FILE` sets it)."""
+
+
+def ball_model_path() -> Path:
+    """The ball model file `DEFAULT` is loaded from: $TTBOT_BALL_MODEL if set, else the shipped ball."""
+    return Path(os.environ.get(BALL_MODEL_ENV) or SHIPPED_BALL)
+
+
+DEFAULT = load(PhysicsConfig, ball_model_path())
+"""The ball the world and the predictor fly by default: the identified one (prediction/models/ball.toml,
+its card ball.card.json), or the file $TTBOT_BALL_MODEL names."""

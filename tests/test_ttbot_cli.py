@@ -88,3 +88,32 @@ def test_readme_commands_exist(path):
         choices = actions[0].choices
         assert word in choices, f"`ttbot {' '.join(path)}`: no command {word!r}"
         sub = choices[word]
+
+
+def test_ball_model_option_flies_that_ball(tmp_path):
+    """`--ball-model FILE` makes the command fly that ball (a fresh process, as a user runs it): more drag
+    lands the ball shorter, the same file through $TTBOT_BALL_MODEL lands it at the same point; a bad
+    file is one line naming it and the field, exit 2."""
+    import os
+
+    balls = tmp_path / "balls.jsonl"
+    balls.write_text(json.dumps(BALLS[0]) + "\n")
+    x = {}
+    for cd in (0.3, 0.6):
+        f = tmp_path / f"cd{cd}.toml"
+        f.write_text(f"drag_coefficient = {cd}\n")
+        p = ttbot("rollout", "--balls", str(balls), "--json", "--ball-model", str(f))
+        assert p.returncode == 0, p.stderr
+        x[cd] = json.loads(p.stdout.splitlines()[0])["bounce_pos"][0]
+    assert x[0.6] > x[0.3] + 0.02  # the ball flies toward -x: more drag, a shorter flight
+    env = {**os.environ, "TTBOT_BALL_MODEL": str(tmp_path / "cd0.6.toml")}
+    p = subprocess.run(
+        [sys.executable, "-m", "ttbot.cli", "rollout", "--balls", str(balls), "--json"],
+        capture_output=True, text=True, timeout=300, env=env,
+    )  # fmt: skip
+    assert json.loads(p.stdout.splitlines()[0])["bounce_pos"][0] == x[0.6]
+    bad = tmp_path / "bad.toml"
+    bad.write_text("drag_coefficient = -1\n")
+    p = ttbot("rollout", "--balls", str(balls), "--json", "--ball-model", str(bad))
+    assert p.returncode == 2 and "bad.toml" in p.stderr and "drag_coefficient" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
