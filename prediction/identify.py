@@ -164,13 +164,19 @@ def landing_errors(flights: EventFlights, cfg: PhysicsConfig) -> FloatArray:
 
 
 class _TrackFit:
-    """Per-segment initial states fitted by batched Gauss-Newton for given coefficients (warm-started)."""
+    """Per-segment initial states fitted by batched Gauss-Newton for given coefficients.
+
+    Every call starts from the same quadratic fit of each segment's first samples, so the residuals are
+    a function of the coefficients alone (what the outer least squares differentiates); three
+    iterations from there converge to well under a micrometre on the shared data's tracks.
+    """
 
     def __init__(self, segments: Sequence[Segment], dt_s: float = 0.004) -> None:
         self.segments = list(segments)
         self.dt_s = dt_s
         self.duration = max((float(s.t[-1]) for s in self.segments), default=0.0) + 2 * dt_s
-        self.state = np.array([self._initial(s) for s in self.segments]).reshape(-1, 6)
+        self.start = np.array([self._initial(s) for s in self.segments]).reshape(-1, 6)
+        self.state = self.start.copy()
         self.spin = np.array([s.spin for s in self.segments]).reshape(-1, 3)
 
     @staticmethod
@@ -201,6 +207,7 @@ class _TrackFit:
         if n == 0:
             return []
         eps = np.array([1e-4] * 3 + [1e-3] * 3)
+        self.state = self.start.copy()
         for _ in range(iterations):
             batch = np.repeat(self.state[:, None], 7, axis=1)
             for j in range(6):
