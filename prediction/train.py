@@ -524,6 +524,7 @@ def train_all(
     train_pure: bool = True,
     zero_head: bool = False,
     val_metric: Callable[[lstm.DualLSTM], float] | None = None,
+    train_flight: bool = True,
 ) -> tuple[lstm.DualLSTM, dict[str, Any]]:
     """Train the flight, ablation and bounce networks in turn; metrics per network.
 
@@ -533,8 +534,12 @@ def train_all(
     network from no correction (`fit`). Where `train` has position-space targets (`extract(...,
     leads=True)`) the flight network learns from them. `val_metric(model)`: early stopping of the flight
     and bounce networks on it (`fit`); the flight network is judged with the bounce network switched
-    off, the bounce network behind the chosen flight network.
+    off, the bounce network behind the chosen flight network. `train_flight` False: keep `init`'s flight
+    and ablation networks as they are and train a new bounce network behind them (its own scaling,
+    from no correction).
     """
+    if not train_flight and init is None:
+        raise ValueError("train_flight=False keeps the flight network of `init`: give init")
     model = copy.deepcopy(init) if init is not None else lstm.DualLSTM(lstm_cfg)
     model.train()
     rescale = init is None
@@ -546,18 +551,26 @@ def train_all(
     def judge() -> Callable[[], float] | None:
         return None if val_metric is None else (lambda: val_metric(model))
 
-    bounce_state = copy.deepcopy(model.bounce.state_dict())
-    if val_metric is not None:
-        zero_output(model.bounce)
-    lead = None
-    if train.lead_err is not None and train.lead_jac is not None and train.lead_mask is not None:
-        lead = (train.lead_jac, train.lead_err, train.lead_mask)
-    metrics["flight"] = fit(
-        model.flight, train.flight_x, train.flight_y, val.flight_x, val.flight_y, cfg, "flight",
-        prog("flight"), rescale=rescale, weight=weight, zero_head=zero_head, val_metric=judge(), lead=lead,
-    )  # fmt: skip
-    model.bounce.load_state_dict(bounce_state)
-    if train_pure:
+    if train_flight:
+        bounce_state = copy.deepcopy(model.bounce.state_dict())
+        if val_metric is not None:
+            zero_output(model.bounce)
+        lead = None
+        if train.lead_err is not None and train.lead_jac is not None and train.lead_mask is not None:
+            lead = (train.lead_jac, train.lead_err, train.lead_mask)
+        metrics["flight"] = fit(
+            model.flight, train.flight_x, train.flight_y, val.flight_x, val.flight_y, cfg, "flight",
+            prog("flight"), rescale=rescale, weight=weight, zero_head=zero_head, val_metric=judge(),
+            lead=lead,
+        )  # fmt: skip
+        model.bounce.load_state_dict(bounce_state)
+    else:
+        metrics["flight"] = {"trained": False}
+        torch.manual_seed(cfg.seed)  # the new network's initial weights, reproducibly
+        model.bounce = lstm.CorrectionLSTM(lstm.BOUNCE_IN, lstm.BOUNCE_OUT, model.config)
+        model.train()
+        rescale, zero_head = True, True
+    if train_pure and train_flight:
         metrics["pure"] = fit(
             model.pure, train.pure_x, train.pure_y, val.pure_x, val.pure_y, cfg, "pure", prog("pure"),
             rescale=rescale, weight=weight, zero_head=zero_head,

@@ -92,12 +92,37 @@ def test_fine_tuning_from_given_weights(trained, tmp_path, capsys):
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["out"] == str(out)
 
 
+def test_training_only_the_bounce_network_keeps_the_flight_network(trained, tmp_path, capsys):
+    """`--networks bounce --init W` keeps W's flight and ablation networks bit for bit, trains a new
+    bounce network behind them (early-stopped: never worse on the validation tracks than none), and
+    the card's command names it; twice the same command gives the same weights."""
+    path, first, _ = trained
+    outs = [tmp_path / f"b{i}.pt" for i in range(2)]
+    for out in outs:
+        args = ["train", "--tracks", str(path), "--prior", "none", "--networks", "bounce"]
+        args += ["--init", str(first)]
+        assert main([*args, "--steps", "20", "--n-val", "2", "--out", str(out)]) == 0
+    card = json.loads(outs[0].with_suffix(".json").read_text())
+    assert "--init w.pt --networks bounce" in card["command"]
+    assert card["metrics"]["flight"] == {"trained": False} and card["metrics"]["pure"] == {"trained": False}
+    m = card["metrics"]["bounce"]
+    assert m["val_metric_best"] <= m["val_metric_initial"] and -1 <= m["best_step"] <= 20
+    a, b, c = (torch.load(f, weights_only=True) for f in (first, *outs))
+    assert all(torch.equal(a[k], b[k]) for k in a if k.startswith(("flight.", "pure.")))
+    assert all(torch.equal(b[k], c[k]) for k in b)
+    # a new bounce network: its input scaling is its own training set's (the same data here, so equal),
+    # its weights are not the first run's
+    assert not all(torch.equal(a[k], b[k]) for k in a if k.startswith("bounce.") and "lstm" in k)
+
+
 def test_bad_options_are_errors(trained, tmp_path, capsys):
     path, first, _ = trained
     base = ["train", "--tracks", str(path), "--out", str(tmp_path / "x.pt"), "--steps", "5"]
     assert main([*base, "--prior", "none", "--init", str(first)]) == 2
     assert main([*base, "--prior", "mixed", "--real-share", "0"]) == 2
-    assert "--init" in capsys.readouterr().err
+    assert main([*base, "--prior", "none", "--networks", "bounce"]) == 2
+    err = capsys.readouterr().err
+    assert "--init" in err and "--networks bounce" in err
 
 
 def test_the_same_command_gives_the_same_weights(trained, tmp_path, capsys):

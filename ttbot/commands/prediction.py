@@ -67,7 +67,16 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
         "--init",
         default="",
         metavar="WEIGHTS",
-        help="with --tracks --prior finetune: start from these weights instead of pre-training",
+        help="with --tracks --prior finetune: start from these weights instead of pre-training; with "
+        "--networks bounce: the flight and ablation networks to keep",
+    )
+    p.add_argument(
+        "--networks",
+        choices=("both", "bounce"),
+        default="both",
+        help="with --tracks: train the flight and the bounce network ('both', default), or keep --init's "
+        "flight network and train only a new bounce network behind it ('bounce'; with --prior mixed "
+        "on simulated and real bounces together)",
     )
     p.add_argument(
         "--real-share",
@@ -368,8 +377,10 @@ def _train_tracks(args: argparse.Namespace) -> int:
     from prediction.predictor import load_networks
     from ttbot.errors import InputError
 
-    if args.init and args.prior != "finetune":
-        raise InputError("--init is for --prior finetune")
+    if args.networks == "bounce" and not args.init:
+        raise InputError("--networks bounce keeps the flight network of --init WEIGHTS: give --init")
+    if args.init and args.prior != "finetune" and args.networks != "bounce":
+        raise InputError("--init is for --prior finetune or --networks bounce")
     if not 0.0 < args.real_share <= 1.0:
         raise InputError(f"--real-share must be in (0, 1], got {args.real_share}")
     t0 = time.perf_counter()
@@ -400,10 +411,10 @@ def _train_tracks(args: argparse.Namespace) -> int:
     bars = _Bars(cfg.steps)
     prior: dict = {"kind": args.prior}
     init, weight, train_ex = None, None, ex
-    if args.prior == "finetune" and args.init:
+    if args.init:
         init, version = load_networks(args.init)
         prior |= {"init": Path(args.init).name, "version": version, "card": weights_card(args.init)}
-    elif args.prior in ("finetune", "mixed"):
+    if args.prior == "mixed" or (args.prior == "finetune" and not args.init):
         rate_hz, jitter_s = _rig_timing(train_tracks)
         sim_train, sim_val = _sim_data(args, rate_hz, jitter_s)
         sx, sxv = tr.extract(sim_train, est_cfg, leads=args.prior == "mixed"), tr.extract(sim_val, est_cfg)
@@ -425,7 +436,7 @@ def _train_tracks(args: argparse.Namespace) -> int:
     print(f"training on {len(train_ex)} examples ({len(ex)} real) ...", file=sys.stderr)
     model, metrics = tr.train_all(
         train_ex, exv, cfg, est_cfg, progress=bars, init=init, weight=weight, train_pure=init is None,
-        zero_head=init is None, val_metric=tr.track_metric(val_tracks),
+        zero_head=init is None, val_metric=tr.track_metric(val_tracks), train_flight=args.networks == "both",
     )  # fmt: skip
     bars.close()
     out = Path(args.out)
@@ -438,9 +449,11 @@ def _train_tracks(args: argparse.Namespace) -> int:
     sim_check = _sim_check(args, model)
     command = f"ttbot train --tracks {Path(args.tracks).name} --out {out.name} --prior {args.prior} "
     command += f"--steps {args.steps} --seed {args.seed}"
-    if args.prior == "finetune" and args.init:
+    if args.init:
         command += f" --init {Path(args.init).name}"
-    elif args.prior != "none":
+    if args.networks != "both":
+        command += f" --networks {args.networks}"
+    if args.prior == "mixed" or (args.prior == "finetune" and not args.init):
         command += f" --n-train {args.n_train}"
     command += f" --n-val {args.n_val} --distribution {args.distribution}"
     if args.prior == "mixed":
