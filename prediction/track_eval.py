@@ -154,6 +154,10 @@ class Scores(NamedTuple):
         phase: index into `PHASES` (K,).
         error_mm: mode -> distance of the predicted from the recorded position [mm] (K,).
         spin_error_radps: |estimated - measured spin| [rad/s] (M,).
+        spin_error_across_radps: the part of that error across the estimated velocity [rad/s] (M,): the
+            spin the flight's curve reveals (the lift is w x v).
+        spin_along_radps: |measured spin . v / |v||, the measured spin's component along the estimated
+            velocity [rad/s] (M,): no flight curve reveals it, a floor under `spin_error_radps`.
     """
 
     track: NDArray[np.int64]
@@ -162,6 +166,8 @@ class Scores(NamedTuple):
     phase: NDArray[np.int64]
     error_mm: dict[str, FloatArray]
     spin_error_radps: FloatArray
+    spin_error_across_radps: FloatArray
+    spin_along_radps: FloatArray
 
 
 def _phase(t_query: float, t_target: float, t_bounce: float) -> int:
@@ -193,7 +199,7 @@ def score(
         networks, _ = load_networks(base.weights, base.lstm)
     rows: dict[str, list] = {"track": [], "t_query": [], "lead_ms": [], "phase": []}
     errs: dict[str, list[float]] = {m: [] for m in modes}
-    spin_errs: list[float] = []
+    spin_errs: list[tuple[float, float, float]] = []
     for k, tr in enumerate(tracks):
         preds = {
             m: Predictor(replace(base, mode=m), networks=None if m == "physics" else networks) for m in modes
@@ -208,7 +214,7 @@ def score(
                 continue
             est = spin_from.estimator.estimate()
             if tr.spin is not None and est is not None and not t_now >= t_bounce:  # measured before it
-                spin_errs.append(float(np.linalg.norm(est.spin - tr.spin)))
+                spin_errs.append(_spin_errors(est.spin, est.vel, tr.spin))
             leads = [lead for lead in leads_ms if t_now + lead / 1000.0 <= t_end]
             if not leads:
                 continue
@@ -223,14 +229,24 @@ def score(
                 for m, p in predicted.items():
                     assert p is not None
                     errs[m].append(1000.0 * float(np.linalg.norm(p.at(target) - truth)))
+    spin = np.array(spin_errs, dtype=np.float64).reshape(-1, 3)
     return Scores(
         track=np.array(rows["track"], dtype=np.int64),
         t_query=np.array(rows["t_query"], dtype=np.float64),
         lead_ms=np.array(rows["lead_ms"], dtype=np.int64),
         phase=np.array(rows["phase"], dtype=np.int64),
         error_mm={m: np.array(v, dtype=np.float64) for m, v in errs.items()},
-        spin_error_radps=np.array(spin_errs, dtype=np.float64),
+        spin_error_radps=spin[:, 0],
+        spin_error_across_radps=spin[:, 1],
+        spin_along_radps=spin[:, 2],
     )
+
+
+def _spin_errors(est: FloatArray, vel: FloatArray, measured: FloatArray) -> tuple[float, float, float]:
+    """|est - measured|, its part across the velocity `vel` and |measured . v / |v|| [rad/s]."""
+    d = est - measured
+    u = vel / max(float(np.linalg.norm(vel)), 1e-9)
+    return float(np.linalg.norm(d)), float(np.linalg.norm(d - (d @ u) * u)), abs(float(measured @ u))
 
 
 def _stat(v: FloatArray, q: float) -> float | None:
@@ -243,8 +259,9 @@ def summary(
     """The figures of `ttbot eval-prediction --tracks --json` for `scores` of `tracks`.
 
     Medians and 90th percentiles [mm] per mode and lead (keys "100"...), the same medians per phase,
-    the counts, and the spin error's median and 90th percentile [rad/s]; None (JSON null) where
-    nothing was compared. Rounded to 0.1.
+    the counts, and the spin error's median and 90th percentile [rad/s] with the median of its part
+    across the velocity and of the measured spin's component along it (which no flight curve reveals);
+    None (JSON null) where nothing was compared. Rounded to 0.1.
     """
     out: dict[str, Any] = {
         "n": len(tracks),
@@ -256,6 +273,8 @@ def summary(
             out[m + suffix] = {str(lead): _stat(e[scores.lead_ms == lead], q) for lead in leads_ms}
     out["spin_error_rad_s_median"] = _stat(scores.spin_error_radps, 50)
     out["spin_error_rad_s_p90"] = _stat(scores.spin_error_radps, 90)
+    out["spin_error_across_velocity_rad_s_median"] = _stat(scores.spin_error_across_radps, 50)
+    out["measured_spin_along_velocity_rad_s_median"] = _stat(scores.spin_along_radps, 50)
     out["comparisons"] = {str(lead): int(np.sum(scores.lead_ms == lead)) for lead in leads_ms}
     out["spin_comparisons"] = int(scores.spin_error_radps.size)
     out["phases"] = {

@@ -83,6 +83,23 @@ def test_physics_mode_learns_the_spin_of_a_spinning_flight():
     assert np.median(s.spin_error_radps) < 40.0
 
 
+def test_a_spin_along_the_flight_is_invisible_and_said_so():
+    """A spin about the flight's own direction makes no lift (w x v = 0): the filter cannot see it and
+    its error stays about the spin's size. While the velocity still points the way the spin does (the
+    first comparisons; gravity then turns it), that error lies along the velocity, its part across it
+    small; the summary's floor (the measured spin's component along the velocity) says so."""
+    axis = np.asarray(START_VEL, dtype=float) / np.linalg.norm(START_VEL)
+    track, _ = flight((150.0 * axis).tolist())
+    s = te.score([track], modes=("physics",))
+    out = te.summary(s, [track])
+    assert np.median(s.spin_error_radps) > 120.0
+    assert np.all(s.spin_error_across_radps[:10] < 0.25 * s.spin_error_radps[:10])
+    assert np.all(s.spin_along_radps[:10] > 145.0)
+    assert out["measured_spin_along_velocity_rad_s_median"] == pytest.approx(
+        float(np.median(s.spin_along_radps)), abs=0.05
+    )
+
+
 def test_jittered_timestamps_still_score_finite_errors():
     """Timestamps jittered by uniform +-3 ms while the positions stay on the even 150 Hz grid (as real
     launcher recordings are) score in both modes without exceptions, every error finite."""

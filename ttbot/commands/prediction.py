@@ -583,6 +583,14 @@ def _eval_tracks(args: argparse.Namespace) -> int:
     else:
         p90 = result["spin_error_rad_s_p90"]
         print(f"spin error {spin:.1f} rad/s median, {p90:.1f} p90 ({result['spin_comparisons']} comparisons)")
+        across, along = (
+            result["spin_error_across_velocity_rad_s_median"],
+            result["measured_spin_along_velocity_rad_s_median"],
+        )
+        print(
+            f"  across the velocity {across:.1f} rad/s median; the measured spin along the velocity, "
+            f"which no flight curve shows: {along:.1f} rad/s median"
+        )
     print(f"{result['seconds']} s")
     return 0
 
