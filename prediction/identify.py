@@ -229,6 +229,15 @@ def _flight_config(base: PhysicsConfig, x: Sequence[float] | FloatArray) -> Phys
     )
 
 
+def lagged(flights: EventFlights, cfg: PhysicsConfig, lag_s: float) -> EventFlights:
+    """The event flights with each recorded velocity taken as the one `lag_s` [s] after its event (a
+    tracker's estimate over a window that starts at the event): the velocity at the event is
+    v - a(v, w) lag_s, a the model's acceleration."""
+    if lag_s == 0.0 or not len(flights):
+        return flights
+    return replace(flights, vel=flights.vel - ph.acceleration(flights.vel, flights.spin, cfg) * lag_s)
+
+
 def fit_flight(
     flights: EventFlights,
     segments: Sequence[Segment],
@@ -242,15 +251,37 @@ def fit_flight(
     Each data set weighs as one (the events' residuals times `event_weight`), each flight or track
     equally within it, residuals scaled by their typical size (`EVENT_SCALE_M`, `TRACK_SCALE_M`).
     """
+    return _fit_flight(flights, segments, base, linear_lift=linear_lift, event_weight=event_weight)[0]
+
+
+def fit_flight_and_lag(
+    flights: EventFlights, segments: Sequence[Segment], base: PhysicsConfig, *, event_weight: float = 1.0
+) -> tuple[PhysicsConfig, float]:
+    """`fit_flight` with one more unknown, the lag [s] after its event at which the events' velocities
+    were measured (`lagged`); the tracks (raw positions) pin the drag that the lag would otherwise trade
+    against. A diagnostic of the event data: the lag and the coefficients it implies."""
+    return _fit_flight(flights, segments, base, event_weight=event_weight, fit_lag=True)
+
+
+def _fit_flight(
+    flights: EventFlights,
+    segments: Sequence[Segment],
+    base: PhysicsConfig,
+    *,
+    linear_lift: bool = False,
+    event_weight: float = 1.0,
+    fit_lag: bool = False,
+) -> tuple[PhysicsConfig, float]:
     tracks = _TrackFit(segments)
     n_e = max(len(flights), 1)
 
     def resid(x: FloatArray) -> FloatArray:
-        cfg = _flight_config(base, x)
+        cfg = _flight_config(base, x[:3])
         parts = []
         if len(flights):
-            cr = landing(flights, cfg)
-            d = np.nan_to_num(cr.pos[:, :2] - flights.bounce_pos[:, :2], nan=1.0)
+            f = lagged(flights, cfg, float(x[3])) if fit_lag else flights
+            cr = landing(f, cfg)
+            d = np.nan_to_num(cr.pos[:, :2] - f.bounce_pos[:, :2], nan=1.0)
             parts.append(event_weight * d.ravel() / EVENT_SCALE_M / math.sqrt(n_e))
         for r in tracks.residuals(cfg):
             parts.append(r.ravel() / TRACK_SCALE_M / math.sqrt(r.size / 2 * max(len(segments), 1)))
@@ -258,10 +289,14 @@ def fit_flight(
 
     if not len(flights) and not segments:
         raise InputError("identify: no flights to fit (no event pairs ending in a bounce, no track segments)")
-    x0 = np.array([0.45, 0.5, 0.0 if linear_lift else 1.0])
-    hi = [1.0, 4.0, 1e-10 if linear_lift else 20.0]
-    sol = least_squares(resid, x0, bounds=([0.1, 0.0, 0.0], hi), loss="soft_l1", f_scale=1.0, diff_step=1e-3)
-    return _flight_config(base, sol.x)
+    x0 = [0.45, 0.5, 0.0 if linear_lift else 1.0]
+    lo, hi = [0.1, 0.0, 0.0], [1.0, 4.0, 1e-10 if linear_lift else 20.0]
+    if fit_lag:
+        x0, lo, hi = [*x0, 0.0], [*lo, -0.05], [*hi, 0.1]
+    sol = least_squares(
+        resid, np.array(x0), bounds=(lo, hi), loss="soft_l1", f_scale=1.0, diff_step=1e-3
+    )  # fmt: skip
+    return _flight_config(base, sol.x[:3]), float(sol.x[3]) if fit_lag else 0.0
 
 
 def fit_spin_decay(pairs: Sequence[tuple[Event, Event]], min_spin_radps: float = 50.0) -> float:
@@ -480,7 +515,35 @@ def identify(
         "spread": {"restitution_std": cfg.restitution_spread, "lift_rel_std": cfg.lift_spread},
         "published": published_check(cfg),
     }
+    if len(train_f) and train_s:
+        report["event_state_lag"] = lag_check(train_f, train_s, val_f, val_s, cfg, event_weight)
     return Identification(cfg, report)
+
+
+def lag_check(
+    train_f: EventFlights,
+    train_s: Sequence[Segment],
+    val_f: EventFlights,
+    val_s: Sequence[Segment],
+    cfg: PhysicsConfig,
+    event_weight: float = 1.0,
+) -> dict:
+    """A diagnostic of the event data, not part of the identified ball: `fit_flight_and_lag` on the
+    training split, and on the validation split the flights' residuals with that lag and drag and lift
+    (bounce time bias included, which neither fit sees), beside the same ball flown from the recorded
+    states as they are (what `ttbot sim fly` does with a ball file of them)."""
+    lag_cfg, lag_s = fit_flight_and_lag(train_f, train_s, cfg, event_weight=event_weight)
+    return {
+        "lag_ms": round(1000 * lag_s, 1),
+        "drag_coefficient": round(lag_cfg.drag_coefficient, 4),
+        "lift_slope": round(lag_cfg.lift_slope, 4),
+        "lift_max": round(lag_cfg.lift_max, 4),
+        "val_with_lag": _flight_report(lagged(val_f, lag_cfg, lag_s), val_s, lag_cfg),
+        "val_states_as_recorded": _flight_report(val_f, [], lag_cfg),
+        "val_identified_ball": {
+            "bounce_time_ms_median": _flight_report(val_f, [], cfg).get("bounce_time_ms_median")
+        },
+    }
 
 
 def published_check(cfg: PhysicsConfig) -> dict:

@@ -78,6 +78,45 @@ def test_a_linear_magnus_ball_is_found_linear():
     assert abs(c.magnus_gain(8.0, 400.0) / lin.k_magnus - 1) < 0.05
 
 
+def _tracks(cfg: PhysicsConfig, n: int, seed: int) -> list[idf.Segment]:
+    """Free flights of `cfg` sampled at 150 Hz for 0.25 s, exact positions, their spin known."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        spin = rng.normal(size=3) * 100.0 + np.array([0.0, -rng.uniform(-200, 300), 0.0])
+        roll = ph.rollout(
+            [1.2, rng.uniform(-0.3, 0.3), 0.3], [-rng.uniform(6, 10), rng.uniform(-0.5, 0.5), 1.0], spin,
+            duration_s=0.25, cfg=replace(cfg, dt_s=1 / 150), bounces=False,
+        )  # fmt: skip
+        out.append(idf.Segment(roll.times, roll.pos[0], spin, f"track {i}"))
+    return out
+
+
+def test_the_lag_check_finds_velocities_measured_after_the_event():
+    """Events whose velocities a tracker measured 20 ms after the shot (as a window fit does) pull a
+    plain fit's drag low; with the tracks pinning the drag, `fit_flight_and_lag` finds the lag within
+    3 ms and the drag within 0.03, and flown with that lag the flights land within a centimetre."""
+    events = _rallies(TRUE, 60, seed=8)
+    lag_s = 0.02
+    late = []
+    for e in events:
+        if e.kind == "shot_p2":  # the velocity 20 ms into the flight, at the event's time and place
+            roll = ph.rollout(
+                e.pos, e.vel, e.spin, duration_s=lag_s, cfg=replace(TRUE, dt_s=0.001), bounces=False
+            )
+            e = replace(e, vel=roll.vel[0, -1])
+        late.append(e)
+    flights = idf.EventFlights.of(consecutive(late))
+    tracks = _tracks(TRUE, 8, seed=9)
+    plain = idf.fit_flight(flights, tracks, PhysicsConfig())
+    cfg, lag = idf.fit_flight_and_lag(flights, tracks, PhysicsConfig())
+    assert abs(lag - lag_s) < 0.003
+    assert abs(cfg.drag_coefficient - TRUE.drag_coefficient) < 0.03
+    assert TRUE.drag_coefficient - plain.drag_coefficient > 0.1  # the lag, absorbed as too little drag
+    e = idf.landing_errors(idf.lagged(flights, cfg, lag), cfg)
+    assert np.nanmedian(e) < 0.01
+
+
 def test_track_segments_fit_the_initial_state_inside():
     """A track the model flew (150 Hz, jittered stamps) is fitted to under 0.1 mm RMS with the true
     coefficients and worse with drag 20 % off: the tracks constrain the drag."""

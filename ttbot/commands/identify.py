@@ -110,4 +110,15 @@ def _print(r: dict, out: Path) -> None:
     for k, v in r["published"].items():
         lo, hi = v["published"]
         print(f"  {k:18s} {v['value']:.3f}  published {lo}-{hi}{'' if v['inside'] else '  OUTSIDE'}")
+    if lag := r.get("event_state_lag"):
+        w, raw = lag["val_with_lag"], lag["val_states_as_recorded"]
+        t_id = lag["val_identified_ball"]["bounce_time_ms_median"]
+        print(
+            f"event state lag (a check of the event data, not in the ball): velocities fit best as measured "
+            f"{lag['lag_ms']} ms after the event, with C_D {lag['drag_coefficient']:.3f}; val next bounce "
+            f"{w.get('bounce_xy_cm_median')} cm, bounce time bias {w.get('bounce_time_ms_median')} ms, tracks "
+            f"{w.get('track_rms_mm_median')} mm "
+            f"(identified ball: {t_id} ms); that ball flown from the states as recorded "
+            f"{raw.get('bounce_xy_cm_median')} cm"
+        )
     print(f"wrote {out} and {out.with_suffix('.card.json')}")
