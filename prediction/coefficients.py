@@ -5,10 +5,10 @@ from real recorded flights by `ttbot identify` (`prediction.identify`): predicti
 with its card ball.card.json (the data, the command, the residuals on the training and validation
 splits). To fly a ball identified on your own table, give its file to any command
 (`--ball-model FILE`), set $TTBOT_BALL_MODEL, or load it with `ttbot.config.load(PhysicsConfig, path)`.
-`PhysicsConfig()`'s field defaults are the model this project started from (MuJoCo's fluid ball with Google DeepMind's coefficients, C_D 0.47 and a linear Magnus
-term C_M 0.5, which curves spinning balls several times too much); tests use them as a fixed,
-data-independent ball. Published ranges as a sanity check: C_D 0.40-0.55, table restitution
-0.88-0.95, friction 0.1-0.25.
+`PhysicsConfig()`'s field defaults are the model this project started from (MuJoCo's fluid ball
+with Google DeepMind's coefficients, C_D 0.47 and a linear Magnus term C_M 0.5, which curves
+spinning balls several times too much); tests use them as a fixed, data-independent ball.
+Published ranges as a sanity check: C_D 0.40-0.55, table restitution 0.88-0.95, friction 0.1-0.25.
 """
 
 from __future__ import annotations

@@ -116,8 +116,8 @@ def _print(r: dict, out: Path) -> None:
         print(
             f"event state lag (a check of the event data, not in the ball): velocities fit best as measured "
             f"{lag['lag_ms']} ms after the event, with C_D {lag['drag_coefficient']:.3f}; val next bounce "
-            f"{w.get('bounce_xy_cm_median')} cm, bounce time bias {w.get('bounce_time_ms_median')} ms, tracks "
-            f"{w.get('track_rms_mm_median')} mm "
+            f"{w.get('bounce_xy_cm_median')} cm, bounce time bias {w.get('bounce_time_ms_median')} ms, "
+            f"tracks {w.get('track_rms_mm_median')} mm "
             f"(identified ball: {t_id} ms); that ball flown from the states as recorded "
             f"{raw.get('bounce_xy_cm_median')} cm"
         )
