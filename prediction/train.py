@@ -540,6 +540,7 @@ def train_all(
     """
     if not train_flight and init is None:
         raise ValueError("train_flight=False keeps the flight network of `init`: give init")
+    torch.manual_seed(cfg.seed)  # the networks' initial weights: torch's own seed differs per process
     model = copy.deepcopy(init) if init is not None else lstm.DualLSTM(lstm_cfg)
     model.train()
     rescale = init is None

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -126,11 +128,16 @@ def test_bad_options_are_errors(trained, tmp_path, capsys):
 
 
 def test_the_same_command_gives_the_same_weights(trained, tmp_path, capsys):
-    """Training is deterministic in --seed: a card's command reproduces its weights bit for bit."""
+    """Training is deterministic in --seed: a card's command reproduces its weights bit for bit, run
+    again in a new process (whose torch starts from another random seed) as in this one."""
     path, _, _ = trained
-    outs = [tmp_path / f"r{i}.pt" for i in range(2)]
-    for out in outs:
-        args = ["train", "--tracks", str(path), "--prior", "none", "--steps", "10", "--n-val", "2"]
-        assert main([*args, "--out", str(out)]) == 0
-    a, b = (torch.load(o, weights_only=True) for o in outs)
-    assert all(torch.equal(a[k], b[k]) for k in a)
+    outs = [tmp_path / f"r{i}.pt" for i in range(3)]
+    args = ["train", "--tracks", str(path), "--prior", "none", "--steps", "10", "--n-val", "2"]
+    for out in outs[:2]:
+        p = subprocess.run(
+            [sys.executable, "-m", "ttbot.cli", *args, "--out", str(out)], capture_output=True, text=True
+        )
+        assert p.returncode == 0, p.stderr
+    assert main([*args, "--out", str(outs[2])]) == 0
+    a, b, c = (torch.load(o, weights_only=True) for o in outs)
+    assert all(torch.equal(a[k], b[k]) and torch.equal(a[k], c[k]) for k in a)
