@@ -126,6 +126,34 @@ class Track:
         return t, self.at(t)
 
 
+def to_robot_half(
+    r1: Rollout, horizon_s: float, cfg: PhysicsConfig, stop_below_x: float = -math.inf
+) -> Rollout:
+    """A single ball's rollout `r1`, stopped at its first bounce, carried on through the bounces of a
+    ball heading for the robot on the server's half (x >= 0: a serve bounces there first) by the
+    model's own bounce, to its first bounce on the robot's half: the returned rollout's bounce fields
+    are that bounce's (NaN if none within `horizon_s` [s]). A ball heading away is returned as it is."""
+    while True:
+        tb = float(r1.bounce_t[0])
+        toward_robot = r1.bounce_vel_out[0, 0] < 0
+        if not (
+            math.isfinite(tb) and r1.bounce_pos[0, 0] >= 0 and toward_robot and horizon_s - tb > cfg.dt_s
+        ):
+            return r1
+        r2 = rollout(
+            r1.bounce_pos[0], r1.bounce_vel_out[0], r1.bounce_spin_out[0], duration_s=horizon_s - tb,
+            cfg=cfg, stop_at_bounce=True, stop_below_x=stop_below_x,
+        )  # fmt: skip
+        pre = r1.times < tb
+        pos, vel, spin = (
+            np.concatenate([a[:, pre], b], axis=1) for a, b in zip(r1[1:4], r2[1:4], strict=True)
+        )
+        r1 = Rollout(
+            np.concatenate([r1.times[pre], tb + r2.times]), pos, vel, spin, tb + r2.bounce_t, r2.bounce_pos,
+            r2.bounce_vel_in, r2.bounce_vel_out, r2.bounce_spin_out, tb + r2.dead_t,
+        )  # fmt: skip
+
+
 def physics_track(
     est: Estimate,
     horizon_s: float,
@@ -135,7 +163,8 @@ def physics_track(
     first: Rollout | None = None,
     stop_below_x: float = -math.inf,
 ) -> Track:
-    """Roll the (corrected) estimate forward, restarting the flight at its first table bounce.
+    """Roll the (corrected) estimate forward, restarting the flight at its first table bounce on the
+    robot's half (a serve's bounce on the server's half is flown through, `to_robot_half`).
 
     The bounce instant appears twice in the samples: with the incoming and with the rebound
     velocity. `bounce_corr` (dt [s], dx, dy [m], dv [m/s] x3) moves the bounce and corrects the
@@ -145,9 +174,18 @@ def physics_track(
     x = np.concatenate([est.pos, est.vel, est.spin])
     if flight_corr is not None:
         x = x + flight_corr
-    r1 = first or rollout(
-        x[0:3], x[3:6], x[6:9], duration_s=horizon_s, cfg=cfg, stop_at_bounce=True, stop_below_x=stop_below_x
-    )
+    if first is None:
+        first = rollout(
+            x[0:3],
+            x[3:6],
+            x[6:9],
+            duration_s=horizon_s,
+            cfg=cfg,
+            stop_at_bounce=True,
+            stop_below_x=stop_below_x,
+        )
+        first = to_robot_half(first, horizon_s, cfg, stop_below_x)
+    r1 = first
     tb = float(r1.bounce_t[0])
     if math.isnan(tb):
         return Track(est.t + r1.times, r1.pos[0], r1.vel[0], float("nan"), np.full(3, np.nan))
@@ -264,6 +302,7 @@ class Predictor:
         r1 = rollout(
             x[0:3], x[3:6], x[6:9], duration_s=cfg.horizon_s, cfg=phys, stop_at_bounce=True, stop_below_x=stop
         )
+        r1 = to_robot_half(r1, cfg.horizon_s, phys, stop)
         if math.isnan(float(r1.bounce_t[0])):
             return Track(est.t + r1.times, r1.pos[0], r1.vel[0], float("nan"), np.full(3, np.nan))
         bf = lstm.bounce_features(ff, float(r1.bounce_t[0]), r1.bounce_pos[0], r1.bounce_vel_out[0])

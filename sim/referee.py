@@ -5,9 +5,15 @@ Events (rising edges of ball contacts, plus leaving the playing volume):
 (a geom whose name starts with "racket"), `arm` (any other robot geom), `floor`,
 `out` (beyond the playing volume).
 
+A serve is an incoming ball whose first table bounce is on the opponent's (the
+server's) half: legal when it then crosses to the robot's half and bounces there,
+touching the net on neither the way nor between (a let is replayed, not counted).
+Any other ball is a rally ball and must bounce on the robot's half first.
+
 Outcomes (DESIGN.md "Trials and their outcome"):
-- `invalid_incoming`: the incoming ball's first table bounce is not on the
-  robot's half (or it never bounces there before it dies);
+- `invalid_incoming`: a rally ball whose first table bounce is not on the
+  robot's half, a serve that does not bounce next on the robot's half or that
+  touches the net (a let), or a ball that never bounces there before it dies;
 - `missed`: a legal incoming ball that the racket never touches (a volley, a
   touch before the bounce, counts as missed too);
 - `returned`: racket contact, then the first table bounce on the opponent's half
@@ -69,6 +75,17 @@ class Referee:
         return self.outcome is not None
 
     @property
+    def serve(self) -> bool:
+        """Whether the ball is a serve: its first table bounce, before any racket contact, was on the
+        opponent's half (False while it has not bounced)."""
+        for e in self.events:
+            if e.kind in ("racket", "bounce_robot", "floor", "out"):
+                return False
+            if e.kind == "bounce_opponent":
+                return True
+        return False
+
+    @property
     def hit_time(self) -> float | None:
         """Time of the first racket contact [s], if any."""
         return next((e.t for e in self.events if e.kind == "racket"), None)
@@ -101,13 +118,17 @@ class Referee:
         first_hit = kinds.index("racket") if "racket" in kinds else None
         incoming = kinds if first_hit is None else kinds[:first_hit]
         bounces = [k for k in incoming if k in ("bounce_robot", "bounce_opponent", "floor", "out")]
+        own = 1 if bounces and bounces[0] == "bounce_opponent" else 0  # a serve's bounce on its own half
+        if own and len(bounces) > 1:
+            if bounces[1] != "bounce_robot" or "net" in incoming[: _nth(incoming, "bounce_robot", 0) + 1]:
+                return "invalid_incoming"  # a fault, or a let
         if first_hit is None:
-            if not bounces:
+            if len(bounces) <= own:
                 return "missed" if "arm" in incoming else None
-            if bounces[0] != "bounce_robot":
+            if bounces[own] != "bounce_robot":
                 return "invalid_incoming"
-            return "missed" if len(bounces) > 1 or "arm" in incoming else None
-        if not bounces or bounces[0] != "bounce_robot":
+            return "missed" if len(bounces) > own + 1 or "arm" in incoming else None
+        if len(bounces) <= own or bounces[own] != "bounce_robot":
             # touched before its legal bounce: a volley if it was heading for the robot's half
             return "missed"
         after = kinds[first_hit + 1 :]
@@ -117,3 +138,8 @@ class Referee:
             if k in ("bounce_robot", "floor", "out", "arm"):
                 return "hit_net" if "net" in after[: after.index(k)] else "hit_out"
         return None
+
+
+def _nth(kinds: list[str], kind: str, n: int) -> int:
+    """Index of the n-th (0-based) `kind` in `kinds`."""
+    return [i for i, k in enumerate(kinds) if k == kind][n]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -136,3 +137,38 @@ def test_track_interpolation_matches_a_dense_rollout(flights):
     fine = physics_track(est, 0.5, PhysicsConfig(dt_s=0.001))
     for t in est.t + np.linspace(0.0, 0.45, 91):
         assert np.linalg.norm(coarse.at(t) - fine.at(t)) < 5e-5
+
+
+@pytest.mark.parametrize("mode", ["physics", "hybrid"])
+def test_a_serve_is_predicted_through_its_own_bounce_to_the_robots_half(mode):
+    """A serve (from behind the far end line, down onto the server's half first) flown by the predictor's
+    own model, observed every 5 ms: from the first predictions on, the prediction's bounce is the one on
+    the robot's half (within 10 ms and 10 cm of the model's, 3 ms and 4 cm just before the serve's own
+    bounce: the spin is barely seen), the server's bounce flown through (hybrid
+    with networks that correct nothing takes the same path); the filter counts a bounce only once the
+    ball has bounced on the robot's half."""
+    from prediction.physics import rollout
+
+    pred = Predictor(PredictorConfig(mode=mode), networks=_zero_networks() if mode == "hybrid" else None)
+    phys = replace(pred.config.estimator.physics, dt_s=0.001)
+    r = rollout(
+        [1.9, 0.0, 0.23], [-7.3, 0.0, -1.2], [0.0, -20.0, 60.0], duration_s=0.8, cfg=phys, max_bounces=2
+    )
+    after = rollout(r.bounce_pos[0], r.bounce_vel_out[0], r.bounce_spin_out[0], duration_s=0.8, cfg=phys)
+    serve_t, robot_t = float(r.bounce_t[0]), float(r.bounce_t[0] + after.bounce_t[0])
+    assert r.bounce_pos[0, 0] > 0 > after.bounce_pos[0, 0]
+    seen = []
+    for i, t in enumerate(np.arange(0.0, 0.75, 0.005)):
+        p = pred.update(float(t), i, np.array([np.interp(t, r.times, r.pos[0, :, k]) for k in range(3)]))
+        if p is not None and t < serve_t:
+            seen.append((p.bounce_t, p.bounce_pos))
+        if t < robot_t:
+            assert not pred.estimator.bounced
+    assert pred.estimator.bounced
+    assert len(seen) >= 10
+    errs = np.array(
+        [(abs(bt - robot_t), np.linalg.norm(bp[:2] - after.bounce_pos[0, :2])) for bt, bp in seen]
+    )
+    assert all(bp[0] < 0 for _, bp in seen)
+    assert errs[:, 0].max() < 0.01 and errs[:, 1].max() < 0.1  # the first predictions know little spin
+    assert errs[-1, 0] < 0.003 and errs[-1, 1] < 0.04

@@ -12,15 +12,16 @@ from ttbot.errors import ConfigError
 
 @pytest.mark.parametrize("name", sorted(DISTRIBUTIONS))
 def test_balls_leave_toward_the_robot_and_bounce_on_its_half(name):
-    """Every ball flies toward the robot (vx < 0), within the distribution's speed and spin, and its first
-    contact in the arm-free world is a bounce on the robot's half."""
+    """Every ball flies toward the robot (vx < 0), within the distribution's speed and spin, and in the
+    arm-free world its first contact is a bounce on the robot's half; a serve's is a bounce on the
+    server's half, its second one on the robot's, no net between."""
     dist = DISTRIBUTIONS[name]
     for ball in launch(name, 4, seed=7):
         assert ball.vel[0] < 0
         assert dist.speed_mps[0] - 1e-9 <= ball.speed <= dist.speed_mps[1] + 1e-9
         assert ball.spin_rate <= dist.spin_radps[1] + 1e-9
-        flight = fly(ball, stop_at="first_bounce")
-        assert flight.events[0].kind == "bounce_robot"
+        kinds = [e.kind for e in fly(ball, stop_at="dead").events]
+        assert kinds[:2] == ["bounce_opponent", "bounce_robot"] if dist.serve else kinds[0] == "bounce_robot"
 
 
 def test_same_seed_same_balls_other_seed_other_balls():

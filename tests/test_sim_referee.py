@@ -37,13 +37,43 @@ def play(*contacts: tuple[str, np.ndarray]) -> Referee:
         ((("table", ROBOT), ("table", ROBOT)), "missed"),
         ((("table", ROBOT), ("link3", RACKET)), "missed"),
         ((("racket_face", RACKET), ("table", OPP)), "missed"),
-        ((("table", OPP),), "invalid_incoming"),
         ((("floor", FLOOR),), "invalid_incoming"),
+        # a rally ball's net cord that drops onto the robot's half is in play
+        ((("net", NET), ("table", ROBOT), ("racket_face", RACKET), ("table", OPP)), "returned"),
     ],
 )
 def test_outcomes(contacts, outcome):
     """Each sequence of contacts gives the outcome DESIGN.md names."""
-    assert play(*contacts).outcome == outcome
+    ref = play(*contacts)
+    assert ref.outcome == outcome and not ref.serve
+
+
+@pytest.mark.parametrize(
+    ("contacts", "outcome"),
+    [
+        ((("table", OPP), ("table", ROBOT), ("racket_face", RACKET), ("table", OPP)), "returned"),
+        ((("table", OPP), ("table", ROBOT), ("floor", FLOOR)), "missed"),
+        ((("table", OPP), ("table", ROBOT), ("table", ROBOT)), "missed"),
+        ((("table", OPP), ("racket_face", RACKET), ("table", ROBOT)), "missed"),  # a volley
+        ((("table", OPP), ("net", NET), ("table", ROBOT)), "invalid_incoming"),  # a let
+        ((("table", OPP), ("table", OPP)), "invalid_incoming"),  # two bounces on the server's half
+        ((("table", OPP), ("net", NET), ("floor", FLOOR)), "invalid_incoming"),  # into the net
+        ((("table", OPP), ("floor", FLOOR)), "invalid_incoming"),
+    ],
+)
+def test_serves(contacts, outcome):
+    """A ball whose first bounce is on the server's half is a serve: legal when its next bounce is on the
+    robot's half with no net between (a let is not counted); then played as a rally ball is."""
+    ref = play(*contacts)
+    assert ref.serve and ref.outcome == outcome
+
+
+def test_a_serve_is_undecided_until_its_second_bounce():
+    """After the server's own bounce alone nothing is decided: the serve may still land legally."""
+    ref = play(("table", OPP))
+    assert ref.serve and ref.outcome is None
+    ref.time_out()
+    assert ref.outcome == "invalid_incoming"
 
 
 def test_a_resting_contact_is_one_event():

@@ -22,6 +22,12 @@ def _fmt(v: Any, pct: bool = False) -> str:
     return f"{100 * v:.1f} %" if pct else f"{v:.3g}"
 
 
+def _kind_row(k: dict[str, Any]) -> str:
+    lo, hi = k["return_rate_ci95"]
+    ci = f"(95 % CI {100 * lo:.1f}-{100 * hi:.1f} %)"
+    return f"{k['counted']} of {k['n']}, {_fmt(k['return_rate'], True)}  {ci}"
+
+
 def print_table(s: dict[str, Any]) -> None:
     """The outcome rates as a plain-text table."""
     lo, hi = s["hit_rate_ci95"]
@@ -38,6 +44,11 @@ def print_table(s: dict[str, Any]) -> None:
             "obs -> command p50 / p99",
             f"{_fmt(s['obs_to_command_ms_p50'])} / {_fmt(s['obs_to_command_ms_p99'])} ms",
         ),
+        *[
+            (f"{kind}: counted of played, returned", _kind_row(s[kind]))
+            for kind in ("serves", "rally")
+            if kind in s and s[kind]["n"]
+        ],
         ("messages lost", str(s["messages"]["lost"])),
         ("trials per second", _fmt(s["trials_per_s"])),
     ]
@@ -57,6 +68,7 @@ def write_report(result: TrialsResult, folder: str | Path) -> None:
             [
                 "trial",
                 "outcome",
+                "serve",
                 "spin_type",
                 "speed_mps",
                 "spin_radps",
@@ -80,6 +92,7 @@ def write_report(result: TrialsResult, folder: str | Path) -> None:
                 [
                     r.index,
                     r.outcome,
+                    int(r.serve),
                     b.spin_type,
                     f"{b.speed:.3f}",
                     f"{b.spin_rate:.1f}",

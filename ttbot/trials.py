@@ -321,6 +321,21 @@ def _pct(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
 
+def _kind_summary(records: list[TrialRecord]) -> dict[str, Any]:
+    """Counts and rates of one kind of ball (serves or rally balls): played, counted, hit, returned."""
+    counted = [r for r in records if r.outcome != "invalid_incoming"]
+    hits = sum(r.outcome in ("returned", "hit_net", "hit_out") for r in counted)
+    returned = sum(r.outcome == "returned" for r in counted)
+    n = len(counted)
+    return {
+        "n": len(records),
+        "counted": n,
+        "hit_rate": hits / n if n else None,
+        "return_rate": returned / n if n else None,
+        "return_rate_ci95": list(wilson(returned, n)),
+    }
+
+
 def summarize(
     records: list[TrialRecord], messages: dict[str, Any], play_s: float, config: TrialsConfig
 ) -> dict[str, Any]:
@@ -340,6 +355,10 @@ def summarize(
     o2c = [v for r in records for v in r.obs_to_command_ms]
     rate = lambda k: (k / counted) if counted else None  # noqa: E731
     return {
+        **{
+            kind: _kind_summary([r for r in records if r.serve == (kind == "serves")])
+            for kind in ("serves", "rally")
+        },
         "n": len(records),
         "counted": counted,
         "invalid_incoming": invalid,

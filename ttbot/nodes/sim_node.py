@@ -40,6 +40,7 @@ class TrialRecord:
     ball: Ball
     target: tuple[float, float]
     outcome: str = ""
+    serve: bool = False  # the ball bounced first on the server's half (sim.referee)
     events: list[tuple[float, str, tuple[float, float, float]]] = field(default_factory=list)
     hit_time: float | None = None
     landing: tuple[float, float] | None = None
@@ -178,6 +179,7 @@ class SimNode:
     ) -> None:
         ref = w.referee
         rec.outcome = ref.outcome or "missed"
+        rec.serve = ref.serve
         rec.events = [(e.t, e.kind, e.pos) for e in ref.events]
         rec.hit_time = ref.hit_time
         rec.rejected = len(w.rejected)
