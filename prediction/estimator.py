@@ -158,8 +158,8 @@ class BallEstimator:
     Call `update(t, xyz, cov)` per observation; `estimate()` gives the belief (None before a track
     has started). `counts` says what happened to each observation ("accepted", "non_finite",
     "outlier", "too_old", "init") and why tracks reset ("reset_gap", "reset_dead", "reset_lost").
-    `bounced`: the track's ball has bounced on the robot's half (x < 0) already; a serve's bounce on
-    the server's half does not count (its bounce on the robot's half is still ahead).
+    `bounced`: the track's ball has bounced on the table already (on either half: a serve's first
+    bounce is on the server's).
     """
 
     def __init__(self, config: EstimatorConfig | None = None) -> None:
@@ -271,7 +271,7 @@ class BallEstimator:
         return True
 
     def _propagate(self, x: FloatArray, p: FloatArray, dt: float) -> tuple[FloatArray, FloatArray, bool]:
-        """The belief `dt` [s] on, and whether the ball bounced on the robot's half meanwhile."""
+        """The belief `dt` [s] on, and whether the ball bounced on the table meanwhile."""
         c, ph = self.config, self.config.physics
         steps = max(1, math.ceil(dt / c.max_step_s - 1e-9))
         h = dt / steps
@@ -297,7 +297,7 @@ class BallEstimator:
             s1, tau, info = step_one(x.tolist(), h, ph)
             if tau is not None:
                 f = self._bounce_jacobian(np.array(info[3:9])) @ f
-                bounced = bounced or info[0] < 0  # on the robot's half
+                bounced = True
             x = np.array(s1)
             p = f @ p @ f.T + q
             if tau is not None:

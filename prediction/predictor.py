@@ -88,7 +88,7 @@ def load_networks(path: str | Path = "", config: lstm.LSTMConfig | None = None) 
 
 class Track:
     """One trajectory prediction: absolute times [s] (K,), positions [m] (K, 3), velocities [m/s] (K, 3),
-    the first bounce (t [s], centre [m]) or NaN."""
+    the first bounce (t [s], centre [m]; a serve's on the robot's half, `physics_track`) or NaN."""
 
     def __init__(
         self, times: FloatArray, pos: FloatArray, vel: FloatArray, bounce_t: float, bounce_pos: FloatArray
@@ -126,34 +126,6 @@ class Track:
         return t, self.at(t)
 
 
-def to_robot_half(
-    r1: Rollout, horizon_s: float, cfg: PhysicsConfig, stop_below_x: float = -math.inf
-) -> Rollout:
-    """A single ball's rollout `r1`, stopped at its first bounce, carried on through the bounces of a
-    ball heading for the robot on the server's half (x >= 0: a serve bounces there first) by the
-    model's own bounce, to its first bounce on the robot's half: the returned rollout's bounce fields
-    are that bounce's (NaN if none within `horizon_s` [s]). A ball heading away is returned as it is."""
-    while True:
-        tb = float(r1.bounce_t[0])
-        toward_robot = r1.bounce_vel_out[0, 0] < 0
-        if not (
-            math.isfinite(tb) and r1.bounce_pos[0, 0] >= 0 and toward_robot and horizon_s - tb > cfg.dt_s
-        ):
-            return r1
-        r2 = rollout(
-            r1.bounce_pos[0], r1.bounce_vel_out[0], r1.bounce_spin_out[0], duration_s=horizon_s - tb,
-            cfg=cfg, stop_at_bounce=True, stop_below_x=stop_below_x,
-        )  # fmt: skip
-        pre = r1.times < tb
-        pos, vel, spin = (
-            np.concatenate([a[:, pre], b], axis=1) for a, b in zip(r1[1:4], r2[1:4], strict=True)
-        )
-        r1 = Rollout(
-            np.concatenate([r1.times[pre], tb + r2.times]), pos, vel, spin, tb + r2.bounce_t, r2.bounce_pos,
-            r2.bounce_vel_in, r2.bounce_vel_out, r2.bounce_spin_out, tb + r2.dead_t,
-        )  # fmt: skip
-
-
 def physics_track(
     est: Estimate,
     horizon_s: float,
@@ -163,8 +135,11 @@ def physics_track(
     first: Rollout | None = None,
     stop_below_x: float = -math.inf,
 ) -> Track:
-    """Roll the (corrected) estimate forward, restarting the flight at its first table bounce on the
-    robot's half (a serve's bounce on the server's half is flown through, `to_robot_half`).
+    """Roll the (corrected) estimate forward, restarting the flight at its first table bounce.
+
+    A ball that bounces first on the opponent's half while heading for the robot (a serve) flies on
+    to its bounce on the robot's half, modelled too: the track's `bounce_t` and `bounce_pos` are
+    then that second bounce's, the one a return is played after.
 
     The bounce instant appears twice in the samples: with the incoming and with the rebound
     velocity. `bounce_corr` (dt [s], dx, dy [m], dv [m/s] x3) moves the bounce and corrects the
@@ -174,18 +149,9 @@ def physics_track(
     x = np.concatenate([est.pos, est.vel, est.spin])
     if flight_corr is not None:
         x = x + flight_corr
-    if first is None:
-        first = rollout(
-            x[0:3],
-            x[3:6],
-            x[6:9],
-            duration_s=horizon_s,
-            cfg=cfg,
-            stop_at_bounce=True,
-            stop_below_x=stop_below_x,
-        )
-        first = to_robot_half(first, horizon_s, cfg, stop_below_x)
-    r1 = first
+    r1 = first or rollout(
+        x[0:3], x[3:6], x[6:9], duration_s=horizon_s, cfg=cfg, stop_at_bounce=True, stop_below_x=stop_below_x
+    )
     tb = float(r1.bounce_t[0])
     if math.isnan(tb):
         return Track(est.t + r1.times, r1.pos[0], r1.vel[0], float("nan"), np.full(3, np.nan))
@@ -195,13 +161,17 @@ def physics_track(
     pb[0:2] += bc[1:3]
     vb = r1.bounce_vel_out[0] + bc[3:6]
     rest = max(horizon_s - tb2, cfg.dt_s)
+    serve = pb[0] >= 0 and vb[0] < 0  # bounced on the opponent's half, heading for the robot's
     r2 = rollout(
-        pb, vb, r1.bounce_spin_out[0], duration_s=rest, cfg=cfg, max_bounces=0, stop_below_x=stop_below_x
-    )
+        pb, vb, r1.bounce_spin_out[0], duration_s=rest, cfg=cfg, max_bounces=int(serve),
+        stop_below_x=stop_below_x,
+    )  # fmt: skip
     pre = r1.times < min(tb, tb2)
     times = np.concatenate([r1.times[pre], [tb2], tb2 + r2.times])
     pos = np.concatenate([r1.pos[0][pre], pb[None], r2.pos[0]])
     vel = np.concatenate([r1.vel[0][pre], r1.bounce_vel_in, r2.vel[0]])
+    if serve:
+        return Track(est.t + times, pos, vel, est.t + tb2 + float(r2.bounce_t[0]), r2.bounce_pos[0])
     return Track(est.t + times, pos, vel, est.t + tb2, pb)
 
 
@@ -302,7 +272,6 @@ class Predictor:
         r1 = rollout(
             x[0:3], x[3:6], x[6:9], duration_s=cfg.horizon_s, cfg=phys, stop_at_bounce=True, stop_below_x=stop
         )
-        r1 = to_robot_half(r1, cfg.horizon_s, phys, stop)
         if math.isnan(float(r1.bounce_t[0])):
             return Track(est.t + r1.times, r1.pos[0], r1.vel[0], float("nan"), np.full(3, np.nan))
         bf = lstm.bounce_features(ff, float(r1.bounce_t[0]), r1.bounce_pos[0], r1.bounce_vel_out[0])

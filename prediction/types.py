@@ -45,7 +45,9 @@ class BallPrediction:
         times: predicted sample times [s] (absolute), shape (K,).
         samples: predicted positions [m], shape (K, 3); velocities in `sample_vel` [m/s].
         sample_vel: predicted velocities [m/s], shape (K, 3).
-        bounce_t: time of the first predicted table bounce [s], or NaN if none within the horizon.
+        bounce_t: time of the first predicted table bounce [s] (of a serve, heading for the robot after
+            a bounce on the server's half: its bounce on the robot's half), or NaN if none within the
+            horizon.
         bounce_pos: ball centre at that bounce [m] (NaN if none).
         crossing_t: time the ball is predicted to cross the hitting plane [s] (NaN if none).
         crossing_pos: ball centre at that crossing [m] (NaN if none).

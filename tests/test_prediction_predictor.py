@@ -144,9 +144,9 @@ def test_a_serve_is_predicted_through_its_own_bounce_to_the_robots_half(mode):
     """A serve (from behind the far end line, down onto the server's half first) flown by the predictor's
     own model, observed every 5 ms: from the first predictions on, the prediction's bounce is the one on
     the robot's half (within 10 ms and 10 cm of the model's, 3 ms and 4 cm just before the serve's own
-    bounce: the spin is barely seen), the server's bounce flown through (hybrid
-    with networks that correct nothing takes the same path); the filter counts a bounce only once the
-    ball has bounced on the robot's half."""
+    bounce: the spin is barely seen), the server's bounce flown through, and so it stays after that
+    bounce until the ball bounces on the robot's half (hybrid with networks that correct nothing takes
+    the same paths)."""
     from prediction.physics import rollout
 
     pred = Predictor(PredictorConfig(mode=mode), networks=_zero_networks() if mode == "hybrid" else None)
@@ -157,15 +157,16 @@ def test_a_serve_is_predicted_through_its_own_bounce_to_the_robots_half(mode):
     after = rollout(r.bounce_pos[0], r.bounce_vel_out[0], r.bounce_spin_out[0], duration_s=0.8, cfg=phys)
     serve_t, robot_t = float(r.bounce_t[0]), float(r.bounce_t[0] + after.bounce_t[0])
     assert r.bounce_pos[0, 0] > 0 > after.bounce_pos[0, 0]
-    seen = []
+    seen, between = [], []
     for i, t in enumerate(np.arange(0.0, 0.75, 0.005)):
         p = pred.update(float(t), i, np.array([np.interp(t, r.times, r.pos[0, :, k]) for k in range(3)]))
         if p is not None and t < serve_t:
             seen.append((p.bounce_t, p.bounce_pos))
-        if t < robot_t:
-            assert not pred.estimator.bounced
-    assert pred.estimator.bounced
-    assert len(seen) >= 10
+        elif p is not None and serve_t + 0.02 < t < robot_t - 0.02:
+            between.append((p.bounce_t, p.bounce_pos))
+    assert len(seen) >= 10 and len(between) >= 10
+    for bt, bp in between:
+        assert abs(bt - robot_t) < 0.003 and np.linalg.norm(bp[:2] - after.bounce_pos[0, :2]) < 0.04
     errs = np.array(
         [(abs(bt - robot_t), np.linalg.norm(bp[:2] - after.bounce_pos[0, :2])) for bt, bp in seen]
     )
