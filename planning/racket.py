@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from prediction.physics import DEFAULT, PhysicsConfig
 from prediction.single import flight_constants, rk4_one
 from prediction.table import BALL_RADIUS_M, GRAVITY_MPS2, NET_HEIGHT_M
+from robots.trajectory import hermite
 from ttbot.config import check, check_positive, check_range
 from ttbot.errors import PlanningError
 
@@ -177,18 +178,13 @@ class Shot(NamedTuple):
 
 
 def _hermite_u(a0: float, a1: float, b0: float, b1: float) -> float:
-    """Where in [0, 1] the cubic Hermite curve of end values a0, a1 and end slopes b0, b1 (per unit of
-    u) crosses zero, a0 and a1 of opposite signs (regula falsi on the cubic)."""
+    """Where in [0, 1] the cubic Hermite curve (`robots.trajectory.hermite`) of end values a0, a1 and
+    end slopes b0, b1 (per unit of u) crosses zero, a0 and a1 of opposite signs (regula falsi)."""
     lo, hi, flo, fhi = 0.0, 1.0, a0, a1
     u = 0.5
     for _ in range(8):
         u = lo - flo * (hi - lo) / (fhi - flo) if fhi != flo else 0.5 * (lo + hi)
-        f = (
-            (2 * u**3 - 3 * u**2 + 1) * a0
-            + (u**3 - 2 * u**2 + u) * b0
-            + (-2 * u**3 + 3 * u**2) * a1
-            + (u**3 - u**2) * b1
-        )
+        f = hermite(u, 1.0, a0, b0, a1, b1)
         if abs(f) < 1e-9:
             break
         if (f >= 0) == (flo >= 0):
@@ -201,8 +197,7 @@ def _hermite_u(a0: float, a1: float, b0: float, b1: float) -> float:
 def _hermite(u: float, h: float, s0: list[float], s1: list[float], axis: int) -> float:
     """Coordinate `axis` at `u` of the cubic Hermite curve between states [p, v, ...] s0 and s1 a time
     `h` [s] apart."""
-    h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
-    return h00 * s0[axis] + h10 * h * s0[axis + 3] + h01 * s1[axis] + h11 * h * s1[axis + 3]
+    return hermite(u, h, s0[axis], s0[axis + 3], s1[axis], s1[axis + 3])
 
 
 def fly(

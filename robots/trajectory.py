@@ -6,11 +6,18 @@ on the shared clock, sample times relative to it [s], and joint positions
 samples it is interpolated with cubic Hermite splines on (q, dq), and ddq
 linearly, which is exact for the Ruckig profiles the planner samples densely.
 Arrays are stored as read-only copies.
+
+`hermite` and `hermite_rate` are the cubic Hermite curve and its time
+derivative, the one interpolation of a state (position, velocity) between two
+samples that `robots` and `planning` use: `sample`, `positions` (many times at
+once, for the safety layer's keep-out checks), and the planner's outgoing ball
+flight between its RK4 steps.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,6 +25,22 @@ from numpy.typing import NDArray
 from ttbot.errors import RobotError
 
 FloatArray = NDArray[np.float64]
+Value = TypeVar("Value", float, FloatArray)
+
+
+def hermite(u: Any, h: Any, p0: Value, v0: Value, p1: Value, v1: Value) -> Value:
+    """The cubic Hermite curve from (p0, v0) to (p1, v1) over a step of `h` [s], at the fraction `u`
+    of the step (0 <= u <= 1): h00 p0 + h10 h v0 + h01 p1 + h11 h v1 with the Hermite basis
+    h00 = 2u^3 - 3u^2 + 1, h10 = u^3 - 2u^2 + u, h01 = -2u^3 + 3u^2, h11 = u^3 - u^2. Floats, or
+    arrays that broadcast (per time, per joint or axis); `h = 1` takes the slopes per unit of u."""
+    h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+    return h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1  # type: ignore[no-any-return]
+
+
+def hermite_rate(u: Any, h: Any, p0: Value, v0: Value, p1: Value, v1: Value) -> Value:
+    """The time derivative [/s] of `hermite` at the same point."""
+    d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
+    return (d00 * p0 + d01 * p1) / h + d10 * v0 + d11 * v1
 
 
 def _frozen(a: object, shape: tuple[int, ...] | None = None, name: str = "array") -> FloatArray:
@@ -113,9 +136,17 @@ class JointTrajectory:
         h = self.times[i + 1] - self.times[i]
         u = (s - self.times[i]) / h
         q0, q1, v0, v1 = self.q[i], self.q[i + 1], self.dq[i], self.dq[i + 1]
-        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
-        q = h00 * q0 + h10 * h * v0 + h01 * q1 + h11 * h * v1
-        d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
-        dq = (d00 * q0 + d01 * q1) / h + d10 * v0 + d11 * v1
+        q, dq = hermite(u, h, q0, v0, q1, v1), hermite_rate(u, h, q0, v0, q1, v1)
         ddq = (1 - u) * self.ddq[i] + u * self.ddq[i + 1]
         return q, dq, ddq
+
+    def positions(self, t: FloatArray) -> FloatArray:
+        """Positions (len(t), n) [rad] at the absolute times `t` [s], as `sample` gives them (held at
+        the ends), for many times at once."""
+        s = np.clip(np.asarray(t, dtype=np.float64) - self.t0, 0.0, self.times[-1])
+        if self.times.size == 1:
+            return np.repeat(self.q[:1], s.size, axis=0)
+        i = np.clip(np.searchsorted(self.times, s, side="right") - 1, 0, self.times.size - 2)
+        h = (self.times[i + 1] - self.times[i])[:, None]
+        u = (s[:, None] - self.times[i][:, None]) / h
+        return hermite(u, h, self.q[i], self.dq[i], self.q[i + 1], self.dq[i + 1])
