@@ -2,8 +2,9 @@
 
 `HitPlanner(spec).plan(prediction, state, target_xy) -> PlanResult` is the entry point; the parts:
 `region` (the reachable hitting region), `hit_point` (scored candidates), `racket` (mirror law and
-the return's boundary problem), `ik` (OSQP QPs on Pinocchio), `motion` (Ruckig), `clearance` (the
-safety layer's rules, fast).
+the return's boundary problem), `ik` (OSQP QPs on the arm's kinematics, `robots.kinematics`),
+`motion` (Ruckig), `keep_out` (the table, the floor and the net as the keep-out boxes of the
+drivers' safety layer, `robots.safety`, which checks every plan).
 """
 
 from planning.planner import HitPlanner, HitPlannerConfig, PlanDiagnostics, PlanResult

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from planning.hit_point import HitPointConfig
 from planning.ik import IKConfig
+from planning.keep_out import table_safety
 from planning.racket import RacketModel
 from planning.region import RegionConfig
 from prediction.physics import DEFAULT, PhysicsConfig
@@ -20,7 +21,10 @@ class HitPlannerConfig:
     Attributes:
         region, hit, racket, ik: the parts' settings.
         physics: the ball model (the predictor's).
-        safety: the safety layer's rules the plans must pass.
+        safety: the safety layer's rules the plans must pass (default: the table's keep-out boxes,
+            `planning.keep_out`; the IK keeps the arm above the same boxes).
+        safety_margin_m: the plans pass the safety layer with every sphere standing for the arm
+            this much larger [m], so that a driver checking them from a later state accepts them.
         commit_s: within this time of contact a running plan is kept [s].
         latency_s: delay from `plan` to the command taking effect [s].
         sample_dt_s: trajectory sampling period [s].
@@ -31,8 +35,6 @@ class HitPlannerConfig:
             again with this share (None: no second try): a swing that need not level off before
             contact is shorter, but in MuJoCo it meets the ball less exactly (as the default for every
             swing, 1.0 put 68 % of the loop's returns on target instead of 86 %).
-        verify_with_safety_layer: also run `SafetyLayer.check` on every plan (slower; the fast check
-            applies the same rules).
         reuse_hit_within_m: seed the IK with the previous hit configuration when the new hit point
             lies this close to the previous one [m].
         slow_net_margin_m: when a swing is too slow for the configured return, the candidate is tried
@@ -57,7 +59,8 @@ class HitPlannerConfig:
     racket: RacketModel = field(default_factory=RacketModel)
     ik: IKConfig = field(default_factory=IKConfig)
     physics: PhysicsConfig = DEFAULT
-    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    safety: SafetyConfig = field(default_factory=table_safety)
+    safety_margin_m: float = 0.003
     commit_s: float = 0.06
     latency_s: float = 0.0
     sample_dt_s: float = 0.005
@@ -69,7 +72,6 @@ class HitPlannerConfig:
     keep_within_m: float = 0.01
     replan_candidates: int = 2
     keep_within_mps: float = 0.1
-    verify_with_safety_layer: bool = False
     reuse_hit_within_m: float = 0.15
     precheck_factor: float = 1.1
 
@@ -86,3 +88,4 @@ class HitPlannerConfig:
             check_range(self, "fast_hit_acceleration_fraction", 0.0, 1.0)
         check_range(self, "precheck_factor", 1.0, 10.0)
         check(self.reuse_hit_within_m >= 0, self, "reuse_hit_within_m", ">= 0", self.reuse_hit_within_m)
+        check_range(self, "safety_margin_m", 0.0, 0.1)

@@ -5,8 +5,8 @@ pattern, then updated (`OSQP.update(Px=..., q=..., Ax=..., l=..., u=...)`) and w
 previous solution at each call. Each step first solves the unconstrained problem (one 6 x 6 linear
 solve): when that minimiser already meets every constraint it is the QP's solution and OSQP is not
 called (most late IK steps and nearly every hit-velocity solve: the bounds are inactive); otherwise
-OSQP solves the QP. Kinematics and Jacobians come from Pinocchio (world frame,
-`LOCAL_WORLD_ALIGNED`: linear rows J_v, angular rows J_w).
+OSQP solves the QP. Kinematics and Jacobians come from `robots.kinematics.ArmKinematics` (Pinocchio,
+world frame, `LOCAL_WORLD_ALIGNED`: linear rows J_v, angular rows J_w).
 
 Pose (iterated differential IK, a Gauss-Newton step per QP, e.g. Caron's pink formulation):
 
@@ -21,8 +21,10 @@ space N = I - J_t^+ J_t of the five task rows J_t = [J_v; (x y)^T J_w], so it ne
 pose), lam the damping of Sugihara (2011), lam = lam0 + (|e_p|^2 + w_n theta^2) / 2, on the
 time-weighted norm |dq|_W^2, W = diag((median dq_max / dq_max)^2) (a slow joint, a rail, moves
 least), and h_k the
-height the point must keep: its radius above the playing surface while it is over the table, above
-the floor layer elsewhere (the keep-out boxes of `robots.safety`, linearised).
+height the point must keep: its radius above the top of the highest keep-out box under it (the
+playing surface over the table, the floor layer elsewhere: `robots.safety.lowest_heights` of the
+boxes the IK is given, by default `planning.keep_out.table_keep_out`). The points are the spheres
+of `robots.kinematics` on the joint origins and on the blade.
 
 Velocity: min_dq |J_v dq - v*|^2 + w_w |J_w dq|^2 + rho |dq - dq_pref|^2 + lam |dq|^2
 s.t. |dq| <= f dq_max and, for points less than `near_table_m` above the table, J_z,k dq >= 0
@@ -39,13 +41,14 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from robots.safety import ARM_SPHERES, RIM_OFFSETS, RIM_RADIUS
-from robots.spec import RobotSpec, pinocchio_model
+from planning.keep_out import table_keep_out
+from robots.kinematics import ArmKinematics
+from robots.safety import KeepOutBox, lowest_heights
+from robots.spec import RobotSpec
 from ttbot.config import check, check_positive, check_range
 
 FloatArray = NDArray[np.float64]
 
-TABLE_HALF_X, TABLE_HALF_Y, FLOOR_LAYER_Z = 1.37, 0.7625, -0.66  # [m], robots.safety's keep-out boxes
 FAR_ABOVE_M = 0.4  # [m] links this far above their keep-out box get no height row (the final pose checks all)
 
 
@@ -168,19 +171,50 @@ class _QP:
         return np.asarray(res.x, dtype=np.float64)
 
 
+class _Linearisation(NamedTuple):
+    """The kinematics of one configuration, as the QPs use them: racket position [m], rotation and
+    6 x n Jacobian; the points standing for the arm (K, 3) [m], their height Jacobians (K, n) (zero
+    rows for links far above their keep-out box) and the lowest height each may take (K,) [m]."""
+
+    p: FloatArray
+    rot: FloatArray
+    jac: FloatArray
+    pts: FloatArray
+    jz: FloatArray
+    low: FloatArray
+
+
+def _rotation_to(
+    z: FloatArray, n: tuple[float, float, float]
+) -> tuple[float, float, tuple[float, float, float]]:
+    """Angle theta [rad] from the unit vector `z` to the unit vector `n`, sin(theta), and z x n."""
+    zx, zy, zz = z.tolist()
+    nx, ny, nz = n
+    ax, ay, az = zy * nz - zz * ny, zz * nx - zx * nz, zx * ny - zy * nx  # z x n*
+    sin_t = math.sqrt(ax * ax + ay * ay + az * az)
+    return math.atan2(sin_t, zx * nx + zy * ny + zz * nz), sin_t, (ax, ay, az)
+
+
 class RacketIK:
-    """Racket pose and hit velocity QPs for one robot (see the module docstring)."""
+    """Racket pose and hit velocity QPs for one robot (see the module docstring).
 
-    def __init__(self, spec: RobotSpec, config: IKConfig | None = None) -> None:
-        import pinocchio as pin
+    Args:
+        spec: the robot. config: the QPs' settings.
+        keep_out: the boxes whose tops the points keep above (default `table_keep_out()`).
+        kinematics: the arm's kinematics (default: its own).
+    """
 
-        self._pin = pin
+    def __init__(
+        self, spec: RobotSpec, config: IKConfig | None = None, keep_out: tuple[KeepOutBox, ...] | None = None,
+        kinematics: ArmKinematics | None = None,
+    ) -> None:  # fmt: skip
         self.spec = spec
         self.config = config or IKConfig()
-        self.model, self.data, self.racket = pinocchio_model(spec)
-        names = {f.name for f in self.model.frames}
-        self._links = [(self.model.getFrameId(n), r) for n, r in ARM_SPHERES if n in names]
-        self._rim = np.array(RIM_OFFSETS, dtype=np.float64)
+        self.keep_out = table_keep_out() if keep_out is None else tuple(keep_out)
+        self.kinematics = kinematics or ArmKinematics(spec)
+        sp = self.kinematics.spheres
+        self._links = sp.frames
+        self._rim = sp.rim
         n, k = spec.nq, len(self._links) + len(self._rim)
         self._k = k
         self._pose_qp = _QP(n, n + k)
@@ -190,50 +224,35 @@ class RacketIK:
         # among poses reaching the task, the least weighted motion is the quickest to swing to
         w = np.median(spec.dq_max) / spec.dq_max
         self._time_weight = np.diag(w * w)
-        self._radii = np.array([r for _, r in self._links] + [RIM_RADIUS] * len(self._rim))
+        self._radii = sp.radii[sp.on_frames_and_blade]
         self._a = np.vstack([self._eye, np.zeros((k, n))])  # constraint matrix [I; J_z], rows reused
         self._eye5e9, self._inf_k = 1e-9 * np.eye(5), np.full(k, np.inf)
 
     def racket_pose(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Racket-centre position [m] and rotation (columns: blade axes, normal) at `q`."""
-        self._pin.framesForwardKinematics(self.model, self.data, q)
-        m = self.data.oMf[self.racket]
-        return m.translation.copy(), m.rotation.copy()
+        return self.kinematics.racket_pose(q)
 
-    def _kinematics(
-        self, q: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-        """Racket position, rotation, its 6 x n Jacobian; the points standing for the arm (K, 3), their
-        height Jacobians (K, n) (zero rows for links far above their keep-out box) and the lowest
-        height each may take (K,) [m]."""
-        pin = self._pin
-        pin.computeJointJacobians(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
-        frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        m = self.data.oMf[self.racket]
-        p, rot = m.translation.copy(), m.rotation.copy()
-        jac = pin.getFrameJacobian(self.model, self.data, self.racket, frame)
+    def _kinematics(self, q: FloatArray) -> _Linearisation:
+        """The racket's and the points' kinematics at `q` (see `_Linearisation`)."""
+        kin = self.kinematics
+        kin.update(q)
+        p, rot = kin.placement(kin.racket)
+        jac = kin.jacobian(kin.racket)
         nl = len(self._links)
         pts = np.empty((self._k, 3))
         jz = np.zeros((self._k, self.spec.nq))
-        for i, (fid, _) in enumerate(self._links):
-            pts[i] = self.data.oMf[fid].translation
+        for i, fid in enumerate(self._links):
+            pts[i] = kin.position(fid)
         off = self._rim[:, :1] * rot[:, 0] + self._rim[:, 1:] * rot[:, 1]
         pts[nl:] = p + off
         jz[nl:] = jac[2] + off[:, 1:2] * jac[3] - off[:, 0:1] * jac[4]  # z of v + w x off
-        low = self._floor_heights(pts)
-        for i, (fid, _) in enumerate(self._links):
+        low = lowest_heights(self.keep_out, pts, self._radii) + self.config.clearance_m
+        for i, fid in enumerate(self._links):
             if (
                 pts[i, 2] - low[i] < FAR_ABOVE_M
             ):  # a link far above its keep-out box cannot reach it in one step
-                jz[i] = pin.getFrameJacobian(self.model, self.data, fid, frame)[2]
-        return p, rot, jac, pts, jz, low
-
-    def _floor_heights(self, pts: FloatArray) -> FloatArray:
-        """Lowest allowed height of each point [m]: over the table its surface, elsewhere the floor layer."""
-        r = self._radii
-        over = (np.abs(pts[:, 0]) < TABLE_HALF_X + r) & (np.abs(pts[:, 1]) < TABLE_HALF_Y + r)
-        return np.where(over, 0.0, FLOOR_LAYER_Z) + r + self.config.clearance_m
+                jz[i] = kin.jacobian(fid)[2]
+        return _Linearisation(p, rot, jac, pts, jz, low)
 
     def solve_pose(
         self, position: FloatArray, normal: FloatArray, q_seed: FloatArray, q_ref: FloatArray | None = None
@@ -247,26 +266,17 @@ class RacketIK:
         tol_p, tol_n = c.position_tolerance_m, c.normal_tolerance_rad
         target = np.asarray(position, dtype=np.float64)
         n_star = np.asarray(normal, dtype=np.float64) / np.linalg.norm(normal)
-        q = np.clip(
-            np.asarray(q_seed, dtype=np.float64), s.q_min + c.joint_margin_rad, s.q_max - c.joint_margin_rad
-        )
-        ref = s.q_ready if q_ref is None else np.asarray(q_ref, dtype=np.float64)
         lo_q, hi_q = s.q_min + c.joint_margin_rad, s.q_max - c.joint_margin_rad
+        q = np.clip(np.asarray(q_seed, dtype=np.float64), lo_q, hi_q)
+        ref = s.q_ready if q_ref is None else np.asarray(q_ref, dtype=np.float64)
         ep_norm, theta = math.inf, math.inf
         history: list[float] = []
         it = 0
         nx, ny, nz = n_star.tolist()
-        w_n = math.sqrt(c.normal_weight)
-        task = np.empty((6, s.nq))  # rows J_v, then sqrt(w_n) P_z J_w
-        err_t = np.empty(6)  # e_p, then sqrt(w_n) e_n
         for it in range(1, c.max_iterations + 1):
-            p, rot, jac, pts, jz, low_z = self._kinematics(q)
-            ep = target - p
-            z = rot[:, 2]
-            zx, zy, zz = z.tolist()
-            ax, ay, az = zy * nz - zz * ny, zz * nx - zx * nz, zx * ny - zy * nx  # z x n*
-            sin_t = math.sqrt(ax * ax + ay * ay + az * az)
-            theta = math.atan2(sin_t, zx * nx + zy * ny + zz * nz)
+            lin = self._kinematics(q)
+            ep = target - lin.p
+            theta, sin_t, axis = _rotation_to(lin.rot[:, 2], (nx, ny, nz))
             ep_norm = math.sqrt(float(ep @ ep))
             if ep_norm < tol_p and theta < tol_n:
                 break
@@ -276,36 +286,51 @@ class RacketIK:
             if it > c.posture_iterations + 2 and err > 0.5 * history[-2]:
                 break
             history.append(err)
-            f = w_n * theta / sin_t if sin_t > 1e-12 else 0.0
-            err_t[:3], err_t[3:] = ep, (ax * f, ay * f, az * f)
-            task[:3] = jac[:3]
-            task[3:] = w_n * (jac[3:] - np.outer(z, z @ jac[3:]))
-            # Sugihara's (2011) Levenberg-Marquardt damping: the squared error plus a floor
-            lam = c.damping + 0.5 * (ep_norm**2 + c.normal_weight * theta**2)
-            hess = task.T @ task + lam * self._time_weight
-            grad = -(task.T @ err_t)
-            # the posture pull acts in the task's null space (J N = 0), so it does not bias the pose
-            if it <= c.posture_iterations:  # then converge on the pose alone
-                jt = np.vstack([jac[:3], rot[:, :2].T @ jac[3:]])
-                g = ref - q
-                d_post = g - jt.T @ np.linalg.solve(jt @ jt.T + self._eye5e9, jt @ g)
-                d_post *= min(1.0, c.posture_step_rad / max(float(np.max(np.abs(d_post))), 1e-12))
-                hess += c.posture_weight * self._eye
-                grad -= c.posture_weight * d_post
-            a = self._a
-            a[s.nq :] = jz
-            low = np.where(jz.any(axis=1), low_z - pts[:, 2], -np.inf)
-            lo = np.concatenate([np.maximum(lo_q - q, -c.step_rad), low])
-            hi = np.concatenate([np.minimum(hi_q - q, c.step_rad), self._inf_k])
-            dq = self._pose_qp.solve(2 * hess, 2 * grad, a, lo, np.maximum(hi, lo))
+            dq = self._pose_step(q, ref, lin, ep, ep_norm, theta, sin_t, axis, it <= c.posture_iterations)
             if dq is None:
                 break
             q = np.minimum(np.maximum(q + dq, lo_q), hi_q)
         reached = ep_norm < tol_p and theta < tol_n
         if reached:  # the loop stopped at the kinematics of this q: every point keeps its height
-            reached = bool(np.all(pts[:, 2] >= low_z - c.clearance_m - 1e-9))
+            reached = bool(np.all(lin.pts[:, 2] >= lin.low - c.clearance_m - 1e-9))
         margin = float(np.min(np.minimum(q - s.q_min, s.q_max - q)))
         return PoseSolution(q, reached, it, ep_norm, theta, margin)
+
+    def _pose_step(
+        self, q: FloatArray, ref: FloatArray, lin: _Linearisation, ep: FloatArray, ep_norm: float,
+        theta: float, sin_t: float, axis: tuple[float, float, float], posture: bool,
+    ) -> FloatArray | None:  # fmt: skip
+        """One pose QP (the module docstring) at `q`: the joint step [rad], None if OSQP fails. `ep` is
+        the position error [m] and `ep_norm` its norm, theta, sin(theta) and `axis` (z x n*) the
+        normal's error; `posture`: with the null-space pull toward `ref`."""
+        c, s = self.config, self.spec
+        jac, z = lin.jac, lin.rot[:, 2]
+        w_n = math.sqrt(c.normal_weight)
+        f = w_n * theta / sin_t if sin_t > 1e-12 else 0.0
+        err_t = np.empty(6)  # e_p, then sqrt(w_n) e_n
+        err_t[:3], err_t[3:] = ep, (axis[0] * f, axis[1] * f, axis[2] * f)
+        task = np.empty((6, s.nq))  # rows J_v, then sqrt(w_n) P_z J_w
+        task[:3] = jac[:3]
+        task[3:] = w_n * (jac[3:] - np.outer(z, z @ jac[3:]))
+        # Sugihara's (2011) Levenberg-Marquardt damping: the squared error plus a floor
+        lam = c.damping + 0.5 * (ep_norm**2 + c.normal_weight * theta**2)
+        hess = task.T @ task + lam * self._time_weight
+        grad = -(task.T @ err_t)
+        # the posture pull acts in the task's null space (J N = 0), so it does not bias the pose
+        if posture:  # then converge on the pose alone
+            jt = np.vstack([jac[:3], lin.rot[:, :2].T @ jac[3:]])
+            g = ref - q
+            d_post = g - jt.T @ np.linalg.solve(jt @ jt.T + self._eye5e9, jt @ g)
+            d_post *= min(1.0, c.posture_step_rad / max(float(np.max(np.abs(d_post))), 1e-12))
+            hess += c.posture_weight * self._eye
+            grad -= c.posture_weight * d_post
+        a = self._a
+        a[s.nq :] = lin.jz
+        low = np.where(lin.jz.any(axis=1), lin.low - lin.pts[:, 2], -np.inf)
+        lo_q, hi_q = s.q_min + c.joint_margin_rad, s.q_max - c.joint_margin_rad
+        lo = np.concatenate([np.maximum(lo_q - q, -c.step_rad), low])
+        hi = np.concatenate([np.minimum(hi_q - q, c.step_rad), self._inf_k])
+        return self._pose_qp.solve(2 * hess, 2 * grad, a, lo, np.maximum(hi, lo))
 
     def solve_velocity(
         self, q: FloatArray, velocity: FloatArray, dq_pref: FloatArray | None = None

@@ -19,8 +19,9 @@ One `plan` call:
    d. the Ruckig swing to the hit state at the hit time, follow-through and return
       (`planning.motion.swing`; a hit too soon for the fastest swing fails here; one a little too
       soon is tried again still accelerating at contact, then with a higher, slower return),
-   e. the trajectory, sampled, checked against the safety layer's rules (`planning.clearance`, and
-      `SafetyLayer.check` itself when `verify_with_safety_layer`);
+   e. the trajectory, sampled, checked by the drivers' own safety layer (`robots.safety.SafetyLayer`,
+      with `safety_margin_m` more around the arm; the IK and the layer share one
+      `robots.kinematics.ArmKinematics`): a violation fails the candidate;
 4. a `PlanResult`: the trajectory (None when every candidate failed) and its diagnostics.
 """
 
@@ -34,7 +35,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from planning.clearance import ClearanceCheck
 from planning.config import HitPlannerConfig
 from planning.hit_point import CONTACT_OFFSET_M, HitCandidate, candidate_at, candidates
 from planning.ik import RacketIK
@@ -46,6 +46,7 @@ from prediction.physics import DEFAULT, PhysicsConfig
 from prediction.single import bounce_one
 from prediction.table import NET_HEIGHT_M
 from prediction.types import BallPrediction
+from robots.kinematics import ArmKinematics
 from robots.safety import SafetyLayer
 from robots.spec import RobotSpec
 from robots.trajectory import JointState
@@ -102,9 +103,10 @@ class HitPlanner:
         self.spec = spec
         self.config = config or HitPlannerConfig()
         self.region = region or hitting_region(spec, self.config.region)
-        self.ik = RacketIK(spec, self.config.ik)
-        self.clearance = ClearanceCheck(spec, self.config.safety)
-        self.safety = SafetyLayer(spec, self.config.safety) if self.config.verify_with_safety_layer else None
+        c = self.config
+        self.kinematics = ArmKinematics(spec)
+        self.ik = RacketIK(spec, c.ik, c.safety.keep_out, self.kinematics)
+        self.safety = SafetyLayer(spec, c.safety, margin_m=c.safety_margin_m, kinematics=self.kinematics)
         self.active: PlanResult | None = None
         # per net margin, the boundary solve's last virtual aim less the nominal one (drag's
         # correction) and its Broyden Jacobian: the next solve's warm start
@@ -113,7 +115,6 @@ class HitPlanner:
         self._robot_bounce_t: float | None = None  # the ball's bounce on the robot's half, once predicted
         # what a candidate is tried with: the swing's acceleration at contact as configured, then the
         # faster one; the return as configured, then the higher, slower one
-        c = self.config
         self._accels = [c.hit_acceleration_fraction]
         fast = c.fast_hit_acceleration_fraction
         if fast is not None and fast > c.hit_acceleration_fraction:
@@ -298,12 +299,10 @@ class HitPlanner:
         timings["motion"] += time.perf_counter() - tic
 
         tic = time.perf_counter()
-        self.clearance.check(traj)
-        if self.safety is not None:
-            try:
-                self.safety.check(traj)
-            except SafetyViolation as exc:
-                raise PlanningError(f"safety layer: {exc.reason}") from exc
+        try:
+            self.safety.check(traj)
+        except SafetyViolation as exc:
+            raise PlanningError(f"safety layer: {exc.reason}") from exc
         timings["check"] += time.perf_counter() - tic
 
         diag.ok, diag.reason = True, "planned"

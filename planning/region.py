@@ -2,7 +2,8 @@
 
 The region is precomputed from the robot model, not assumed: configurations are drawn, half
 uniformly within the joint limits (shrunk by `joint_margin_rad`), half around the ready pose; the
-racket frame is placed by Pinocchio forward kinematics in the world frame, and those kept whose
+racket frame is placed in the world frame by the arm's forward kinematics
+(`robots.kinematics.ArmKinematics.racket_poses`, Pinocchio), and those kept whose
 blade normal (racket z axis) points toward the opponent (n . e_x >= cos `max_normal_angle_rad`)
 with the racket centre above the table surface by `min_height_m`. Their racket centres fill a voxel
 grid of `cell_m` cells over a box in front of the arm; the cells random sampling missed inside the
@@ -37,7 +38,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from robots.spec import RobotSpec, pinocchio_model
+from robots.kinematics import ArmKinematics
+from robots.spec import RobotSpec
 from ttbot.config import check, check_positive, check_range
 
 FloatArray = NDArray[np.float64]
@@ -180,10 +182,7 @@ def cache_dir() -> Path:
 
 def compute_region(spec: RobotSpec, config: RegionConfig | None = None) -> HittingRegion:
     """Sample the region of `spec` (see the module docstring); no cache."""
-    import pinocchio as pin
-
     cfg = config or RegionConfig()
-    model, data, fid = pinocchio_model(spec)
     rng = np.random.default_rng(cfg.seed)
     lo_q, hi_q = spec.q_min + cfg.joint_margin_rad, spec.q_max - cfg.joint_margin_rad
     # half uniform within the limits (the region's extent), half around the ready pose (seeds that
@@ -193,13 +192,8 @@ def compute_region(spec: RobotSpec, config: RegionConfig | None = None) -> Hitti
         spec.q_ready + rng.normal(0.0, cfg.ready_spread_rad, (cfg.samples - half, spec.nq)), lo_q, hi_q
     )
     qs = np.vstack([rng.uniform(lo_q, hi_q, (half, spec.nq)), near])
-    pos = np.empty((cfg.samples, 3))
-    nx = np.empty(cfg.samples)
-    for s, q in enumerate(qs):
-        pin.framesForwardKinematics(model, data, q)
-        m = data.oMf[fid]
-        pos[s] = m.translation
-        nx[s] = m.rotation[0, 2]
+    pos, rot = ArmKinematics(spec).racket_poses(qs)
+    nx = rot[:, 0, 2]  # the blade normal's x
     lo, cell = np.array(cfg.lo_m), cfg.cell_m
     shape = tuple(int(v) for v in np.ceil((np.array(cfg.hi_m) - lo) / cell - 1e-9))
     idx = np.floor((pos - lo) / cell).astype(np.intp)

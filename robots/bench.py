@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from robots.spec import RobotSpec, pinocchio_model
+from robots.kinematics import pinocchio_model
+from robots.spec import RobotSpec
 from robots.swing import swing, typical_swing
 
 

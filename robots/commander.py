@@ -1,6 +1,7 @@
 """What the arm should do now: the accepted trajectory, a stop, or the e-stop; shared by every driver.
 
-A `Commander` owns the safety layer and the watchdog. Drivers hand it new
+A `Commander` owns the safety layer (`robots.safety`: the robot's limits always,
+the keep-out boxes its `SafetyConfig` holds) and the watchdog. Drivers hand it new
 trajectories (`submit`, checked by the safety layer against the current
 state), stop requests and e-stops, and ask it each control cycle for the
 reference (q, dq, ddq) at time t (`reference`). Precedence, highest first:

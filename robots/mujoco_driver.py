@@ -28,9 +28,10 @@ import numpy as np
 
 from robots.commander import Commander, Status
 from robots.driver import Driver
+from robots.kinematics import pinocchio_model
 from robots.mujoco_model import joint_addresses
 from robots.safety import SafetyConfig
-from robots.spec import RobotSpec, pinocchio_model
+from robots.spec import RobotSpec
 from robots.trajectory import JointState, JointTrajectory
 from robots.watchdog import WatchdogConfig
 from ttbot.config import check_positive

@@ -1,7 +1,9 @@
 """The safety layer: what a trajectory must satisfy before any driver executes it.
 
-`SafetyLayer.check(trajectory, state)` raises `SafetyViolation` (with the
-reason: which limit, which joint or body, at what time) when the trajectory
+This is the one place the rules are written; the planner (`planning.planner`) checks its own plans
+with the same `SafetyLayer`, and the drivers' `Commander` checks every trajectory it is handed.
+`SafetyLayer.check(trajectory, state)` raises `SafetyViolation` (with the reason: which limit,
+which joint or body, at what time) when the trajectory
 
 * has other joints than the robot's, or non-finite samples;
 * leaves the position limits, or exceeds the speed or acceleration limits
@@ -10,29 +12,44 @@ reason: which limit, which joint or body, at what time) when the trajectory
   position and speed differences beyond `start_tolerance_*`), or ends before now;
 * takes a link or the racket into a keep-out box.
 
-Keep-out boxes are axis-aligned in the world frame (DESIGN.md: origin at the
-centre of the playing surface, z up; table 2.74 x 1.525 m, surface 0.76 m
-above the floor, net 0.1525 m high, 1.83 m long). The defaults: the volume
-below the playing surface over the table (the racket must stay above it), a
-layer 0.10 m above the floor, and the net. The arm is represented by spheres
-on the joint origins from the shoulder outward, at the middle of the upper
-arm and forearm, and on the blade's rim and centre; their radii are the
-links' half-widths, so the check is conservative by a few centimetres.
-Between samples the check interpolates the trajectory at
-`collision_check_dt_s` (10 ms: at the 6.3 rad/s of A1 the racket moves about
-7 cm in that time, hence the sphere margins).
+Keep-out boxes are axis-aligned in the world frame and are configuration
+(`SafetyConfig.keep_out`, none by default): this package knows no table. The
+integration builds the cell's boxes (`planning.keep_out.table_keep_out`: the
+volume below the playing surface over the table, a layer above the floor, the
+net, from `prediction.table`'s dimensions) and hands them to the planner, the
+drivers and the bridge alike. The arm is represented by the spheres of
+`robots.kinematics` (on the joint origins from the shoulder outward, at the
+middle of the upper arm and forearm, and on the blade's rim and centre; their
+radii are the links' half-widths, so the check is conservative by a few
+centimetres); a point is inside a box when its sphere overlaps it, i.e. the
+box grown by the radius holds the centre (strictly). `margin_m` grows every
+sphere further: the planner checks its plans with 3 mm more than the
+drivers, so that a driver checking from a later state accepts them.
+The keep-out boxes are checked from now (the state's time, else the start)
+to the trajectory's end at instants `collision_check_dt_s` apart or less
+(10 ms: at the 6.3 rad/s of A1 the racket moves about 7 cm in that time,
+hence the sphere margins), the trajectory interpolated there as the drivers
+interpolate it (`JointTrajectory.positions`), however densely it is sampled.
+
+`lowest_heights` is the keep-out rule linearised for the IK: the height a
+sphere must keep to stay above every box under it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
-from robots.spec import RobotSpec, pinocchio_model
+from robots.kinematics import ArmKinematics
+from robots.spec import RobotSpec
 from robots.trajectory import JointState, JointTrajectory
 from ttbot.config import check, check_positive
 from ttbot.errors import SafetyViolation
+
+FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -54,22 +71,13 @@ class KeepOutBox:
         check(all(a < b for a, b in zip(self.lo, self.hi, strict=True)), self, "lo", "below hi", self.lo)
 
 
-def default_keep_out() -> tuple[KeepOutBox, ...]:
-    """The keep-out boxes of the standard table (numbers of DESIGN.md, world frame)."""
-    hx, hy, floor = 1.37, 0.7625, -0.76
-    return (
-        KeepOutBox(name="table", lo=(-hx, -hy, floor), hi=(hx, hy, 0.0)),
-        KeepOutBox(name="floor", lo=(-20.0, -20.0, floor - 1.0), hi=(20.0, 20.0, floor + 0.10)),
-        KeepOutBox(name="net", lo=(-0.02, -0.915, floor), hi=(0.02, 0.915, 0.1525)),
-    )
-
-
 @dataclass(frozen=True, kw_only=True)
 class SafetyConfig:
     """Limits the safety layer applies on top of the robot's own.
 
     Attributes:
-        keep_out: boxes no part of the arm may enter (world frame).
+        keep_out: boxes no part of the arm may enter (world frame); none by default (the module
+            docstring says who builds the table's).
         start_tolerance_q: largest |q_traj(t_now) - q_now| accepted [rad] ([m] for a rail).
         start_tolerance_dq: largest |dq_traj(t_now) - dq_now| accepted [rad/s].
         limit_tolerance: relative tolerance on speed and acceleration limits [-].
@@ -77,7 +85,7 @@ class SafetyConfig:
         collision_check_dt_s: spacing of the keep-out checks along the trajectory [s].
     """
 
-    keep_out: tuple[KeepOutBox, ...] = field(default_factory=default_keep_out)
+    keep_out: tuple[KeepOutBox, ...] = ()
     start_tolerance_q: float = 0.1
     start_tolerance_dq: float = 1.0
     limit_tolerance: float = 1e-6
@@ -92,62 +100,62 @@ class SafetyConfig:
         object.__setattr__(self, "keep_out", boxes)
 
 
-# (frame name, radius [m]) of the spheres standing for the arm; offsets in the racket frame for the rim.
-ARM_SPHERES = (("link_2", 0.08), ("link_3", 0.08), ("link_4", 0.06), ("link_5", 0.06), ("link_6", 0.04))
-RIM_OFFSETS = ((0.075, 0.0), (-0.075, 0.0), (0.0, 0.075), (0.0, -0.075), (0.0, 0.0))
-RIM_RADIUS = 0.01
+def lowest_heights(boxes: Sequence[KeepOutBox], points: FloatArray, radii: FloatArray) -> FloatArray:
+    """The lowest height [m] each sphere (centres `points` (K, 3) [m], `radii` (K,) [m]) may take to
+    stay above every box under it: the highest top of the boxes whose footprint, grown by the
+    sphere's radius, holds the centre (strictly), plus the radius; -inf where there is none."""
+    lo = np.array([b.lo for b in boxes]).reshape(-1, 3)
+    hi = np.array([b.hi for b in boxes]).reshape(-1, 3)
+    r = radii[:, None]
+    x, y = points[:, 0:1], points[:, 1:2]
+    under = (x > lo[:, 0] - r) & (x < hi[:, 0] + r) & (y > lo[:, 1] - r) & (y < hi[:, 1] + r)
+    top: FloatArray = np.max(np.where(under, hi[:, 2], -np.inf), axis=1, initial=-np.inf)
+    return top + radii
 
 
 class SafetyLayer:
-    """Checks trajectories against a robot's limits and the keep-out zones."""
+    """Checks trajectories against a robot's limits and the keep-out zones.
 
-    def __init__(self, spec: RobotSpec, config: SafetyConfig | None = None) -> None:
+    Args:
+        spec: the robot.
+        config: the rules (default: `SafetyConfig()`, no keep-out boxes).
+        margin_m: added to every sphere's radius [m] (0 for a driver; the planner's own check
+            uses a little more, see the module docstring).
+        kinematics: the arm's kinematics to evaluate the spheres with (default: its own).
+    """
+
+    def __init__(
+        self, spec: RobotSpec, config: SafetyConfig | None = None, *, margin_m: float = 0.0,
+        kinematics: ArmKinematics | None = None,
+    ) -> None:  # fmt: skip
         self.spec = spec
         self.config = config or SafetyConfig()
-        self._model, self._data, self._racket = pinocchio_model(spec)
-        names = [f.name for f in self._model.frames]
-        self._frames = [(self._model.getFrameId(n), r) for n, r in ARM_SPHERES if n in names]
-        self._lo = np.array([b.lo for b in self.config.keep_out]).reshape(-1, 3)
-        self._hi = np.array([b.hi for b in self.config.keep_out]).reshape(-1, 3)
-        # the spheres: one per listed frame, one between the ends of the upper arm and of the forearm,
-        # and a ring of small ones on the blade's rim
-        n = len(self._frames)
-        self._mid_pairs = [(a, b) for a, b in ((0, 1), (2, 3)) if b < n]
-        labels = [self._model.frames[f].name for f, _ in self._frames]
-        radii = [r for _, r in self._frames]
-        for a, b in self._mid_pairs:
-            labels.append(f"{labels[a]}-{labels[b]}")
-            radii.append(min(self._frames[a][1], self._frames[b][1]))
-        labels += ["racket"] * len(RIM_OFFSETS)
-        radii += [RIM_RADIUS] * len(RIM_OFFSETS)
-        self._labels, self._radii = labels, np.array(radii)
-        self._rim = np.array(RIM_OFFSETS, dtype=np.float64).reshape(-1, 2)
-        # keep-out boxes grown by each sphere's radius: (1, N, K, 3)
-        self._lo_r = (self._lo[None, :, :] - self._radii[:, None, None])[None]
-        self._hi_r = (self._hi[None, :, :] + self._radii[:, None, None])[None]
+        self.margin_m = float(margin_m)
+        self.kinematics = kinematics or ArmKinematics(spec)
+        sp = self.kinematics.spheres
+        self._labels, self._radii = list(sp.labels), sp.radii
+        lo = np.array([b.lo for b in self.config.keep_out]).reshape(-1, 3)
+        hi = np.array([b.hi for b in self.config.keep_out]).reshape(-1, 3)
+        # keep-out boxes grown by each sphere's radius and the margin: (N, K, 3)
+        grow = (self._radii + self.margin_m)[:, None, None]
+        self._lo_r = lo[None, :, :] - grow
+        self._hi_r = hi[None, :, :] + grow
 
-    def spheres(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    def spheres(self, q: FloatArray) -> tuple[FloatArray, FloatArray, list[str]]:
         """Centres (N, 3) [m], radii (N,) [m] and names of the spheres standing for the arm at `q`."""
-        return self._centres(q), self._radii, self._labels
+        return self.kinematics.sphere_centres(q)[0], self._radii, self._labels
 
-    def _centres(self, q: np.ndarray) -> np.ndarray:
-        import pinocchio as pin
-
-        pin.framesForwardKinematics(self._model, self._data, q)
-        oMf = self._data.oMf
-        frames = np.array([oMf[f].translation for f, _ in self._frames])
-        mids = [0.5 * (frames[a] + frames[b]) for a, b in self._mid_pairs]
-        rc = oMf[self._racket]
-        rim = rc.translation + self._rim @ rc.rotation[:, :2].T
-        return np.vstack([frames, *mids, rim]) if mids else np.vstack([frames, rim])
-
-    def check_pose(self, q: np.ndarray, t: float | None = None) -> None:
+    def check_pose(self, q: FloatArray, t: float | None = None) -> None:
         """Raise `SafetyViolation` if any part of the arm at `q` lies in a keep-out box."""
-        self._check_centres(self._centres(q)[None], np.array([0.0 if t is None else t]), t is not None)
+        centres = self.kinematics.sphere_centres(q)
+        self._check_centres(centres, np.array([0.0 if t is None else t]), t is not None)
 
-    def _check_centres(self, centres: np.ndarray, times: np.ndarray, timed: bool = True) -> None:
+    def _check_centres(self, centres: FloatArray, times: FloatArray, timed: bool = True) -> None:
         """`centres` (P, N, 3) of P poses at `times` (P,) [s]: raise at the first pose in a keep-out box."""
-        inside = np.all((centres[:, :, None, :] > self._lo_r) & (centres[:, :, None, :] < self._hi_r), axis=3)
+        inside = np.ones((*centres.shape[:2], self._lo_r.shape[1]), dtype=bool)  # (P, N, K)
+        for ax in range(3):  # each sphere's centre strictly within each grown box, one axis at a time
+            x = centres[:, :, ax, None]
+            inside &= (x > self._lo_r[:, :, ax]) & (x < self._hi_r[:, :, ax])
         if np.any(inside):
             p, i, k = np.argwhere(inside)[0]
             when = f" at t = {times[p]:.3f} s" if timed else ""
@@ -180,25 +188,15 @@ class SafetyLayer:
         )
         if state is not None:
             self._check_start(traj, state)
-        t_start = traj.t0 if state is None else max(traj.t0, state.t)
-        abs_times = traj.t0 + traj.times
-        spacing = float(np.max(np.diff(traj.times))) if traj.times.size > 1 else np.inf
-        if spacing <= c.collision_check_dt_s:
-            # densely sampled (as planners send them): check the samples themselves, every k-th, and the
-            # last one, instead of interpolating
-            first = int(np.searchsorted(abs_times, t_start, side="right")) - 1
-            step = max(1, int(c.collision_check_dt_s / spacing))
-            rows = list(range(max(first, 0), traj.times.size, step))
-            if rows[-1] != traj.times.size - 1:
-                rows.append(traj.times.size - 1)
-            times = abs_times[rows]
-            qs = traj.q[rows]
-        else:
-            n = max(2, int(np.ceil((traj.t_end - t_start) / c.collision_check_dt_s)) + 1)
-            times = np.linspace(t_start, traj.t_end, n)
-            qs = np.array([traj.sample(float(t))[0] for t in times])
-        centres = np.array([self._centres(q) for q in qs])
-        self._check_centres(centres, times - traj.t0)
+        times, qs = self._collision_samples(traj, traj.t0 if state is None else max(traj.t0, state.t))
+        self._check_centres(self.kinematics.sphere_centres(qs), times - traj.t0)
+
+    def _collision_samples(self, traj: JointTrajectory, t_start: float) -> tuple[FloatArray, FloatArray]:
+        """The absolute times [s] from `t_start` to the end, at most `collision_check_dt_s` apart, at
+        which the keep-out boxes are checked, and the configurations there [rad]."""
+        n = max(2, int(np.ceil((traj.t_end - t_start) / self.config.collision_check_dt_s)) + 1)
+        times = np.linspace(t_start, traj.t_end, n)
+        return times, traj.positions(times)
 
     def _check_start(self, traj: JointTrajectory, state: JointState) -> None:
         c, s = self.config, self.spec
@@ -218,7 +216,10 @@ class SafetyLayer:
                     f"{diff[j]:.3f} at t = {state.t:.3f} s (tolerance {lim})"
                 )
 
-    def _limit(self, traj: JointTrajectory, bad: np.ndarray, what: str, lim: np.ndarray, val=None) -> None:
+    def _limit(
+        self, traj: JointTrajectory, bad: NDArray[np.bool_], what: str, lim: FloatArray,
+        val: FloatArray | None = None,
+    ) -> None:  # fmt: skip
         if np.any(bad):
             i, j = np.argwhere(bad)[0]
             v = (traj.q if val is None else val)[i, j]

@@ -1,4 +1,4 @@
-"""The robot registry: `load(name) -> RobotSpec`, and the Pinocchio model of a spec in the world frame.
+"""The robot registry: `load(name) -> RobotSpec` (a spec's Pinocchio model: `robots.kinematics`).
 
 A `RobotSpec` names a URDF (the single source of kinematics and inertia for
 both Pinocchio and MuJoCo) and carries what a URDF cannot hold: the
@@ -45,16 +45,14 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from robots.descriptions import DESCRIPTIONS_DIR
+from robots.kinematics import urdf_limits
 from ttbot.errors import RobotError
-
-if TYPE_CHECKING:
-    import pinocchio as pin
 
 FloatArray = NDArray[np.float64]
 
@@ -162,30 +160,11 @@ KR6_ARMATURE = (0.3, 0.3, 0.2, 0.03, 0.03, 0.01)  # [kg m^2]
 RAIL_LIMITS = {"ddq": 10.0, "armature": 2.0}  # [m/s^2], [kg] (motor and belt reflected)
 
 
-def _urdf_limits(path: Path, joints: tuple[str, ...]) -> dict[str, Any]:
-    """Position, speed, effort limits and damping of `joints`, read from the URDF with Pinocchio."""
-    import pinocchio as pin
-
-    model = pin.buildModelFromUrdf(str(path))
-    missing = [j for j in joints if not model.existJointName(j)]
-    if missing:
-        raise RobotError(f"{path}: joints {missing} not found")
-    idx = [model.joints[model.getJointId(j)].idx_q for j in joints]
-    vdx = [model.joints[model.getJointId(j)].idx_v for j in joints]
-    return {
-        "q_min": model.lowerPositionLimit[idx].copy(),
-        "q_max": model.upperPositionLimit[idx].copy(),
-        "dq_max": model.velocityLimit[vdx].copy(),
-        "tau_max": model.effortLimit[vdx].copy(),
-        "damping": model.damping[vdx].copy(),
-    }
-
-
 def _kr6(rail: bool) -> RobotSpec:
     arm = tuple(f"joint_a{i}" for i in range(1, 7))
     joints = (("joint_rail",) if rail else ()) + arm
     path = DESCRIPTIONS_DIR / ("kr6r900_rail.urdf" if rail else "kr6r900.urdf")
-    lim = _urdf_limits(path, joints)
+    lim = urdf_limits(path, joints)
     ddq = lim["dq_max"] / KR6_TIME_TO_FULL_SPEED
     if rail:
         ddq[0] = RAIL_LIMITS["ddq"]
@@ -219,7 +198,7 @@ def _panda() -> RobotSpec:
     src = Path(example_robot_data.getModelPath(rel)) / rel
     path = urdf_with_racket(src, parent_link="panda_link8", name="panda_racket")
     joints = tuple(f"panda_joint{i}" for i in range(1, 8))
-    lim = _urdf_limits(path, joints)
+    lim = urdf_limits(path, joints)
     # Franka's published limits (Franka Control Interface documentation).
     ddq = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
     dddq = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
@@ -254,33 +233,3 @@ def load(name: str = DEFAULT_ROBOT) -> RobotSpec:
     if name not in REGISTRY:
         raise RobotError(f"unknown robot {name!r}; known robots: {', '.join(REGISTRY)}")
     return REGISTRY[name]()
-
-
-def pinocchio_model(spec: RobotSpec) -> tuple[pin.Model, pin.Data, int]:
-    """Pinocchio model of `spec` with its base pose applied, so that kinematics are in the world frame.
-
-    Joints other than `spec.joint_names` are not expected (the URDFs hold only actuated and fixed
-    joints); the configuration vector is ordered like `spec.joint_names`.
-
-    Returns:
-        (model, data, racket_frame_id).
-    """
-    import pinocchio as pin
-
-    model = pin.buildModelFromUrdf(str(spec.urdf_path))
-    names_in_model = tuple(model.names[1:])
-    if names_in_model != spec.joint_names:
-        raise RobotError(
-            f"{spec.urdf_path}: joints {names_in_model} do not match the spec's {spec.joint_names}"
-        )
-    world_from_base = pin.SE3(spec.base_pose[:3, :3].copy(), spec.base_pose[:3, 3].copy())
-    for j in range(1, model.njoints):
-        if model.parents[j] == 0:
-            model.jointPlacements[j] = world_from_base * model.jointPlacements[j]
-    for f in model.frames:
-        if f.parentJoint == 0 and f.name != "universe":
-            f.placement = world_from_base * f.placement
-    model.armature[:] = spec.armature
-    if not model.existFrame(spec.racket_frame):
-        raise RobotError(f"{spec.urdf_path}: no frame {spec.racket_frame!r}")
-    return model, model.createData(), model.getFrameId(spec.racket_frame)

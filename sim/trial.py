@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from perception.rig import Rig
+from planning.keep_out import table_safety
 from prediction.types import BallState
 from robots.mujoco_driver import MujocoDriver
 from robots.spec import RobotSpec
@@ -102,7 +103,7 @@ class TrialWorld:
         self.config = config or TrialConfig()
         self.robot, self.rig = robot, rig
         self.world = build_world(world_config, robot=robot)
-        self.driver = MujocoDriver(self.world.model, self.world.data, robot)
+        self.driver = MujocoDriver(self.world.model, self.world.data, robot, safety=table_safety())
         self.cameras = SyntheticCameras(
             rig, camera_mode, 0, self.config.cameras, model=self.world.model, data=self.world.data
         )

@@ -43,7 +43,7 @@ def test_plan_returns_the_ball_and_passes_the_safety_layer(planner: HitPlanner) 
     res = planner.plan(pred, ready(0.0), TARGET)
     assert res.trajectory is not None, res.diagnostics
     d = res.diagnostics
-    SafetyLayer(SPEC).check(res.trajectory, ready(0.0))
+    SafetyLayer(SPEC, planner.config.safety).check(res.trajectory, ready(0.0))
     q, dq, _ = res.trajectory.sample(d.hit_t)
     assert np.allclose(q, d.q_hit, atol=1e-6) and np.allclose(dq, d.dq_hit, atol=1e-6)
     p, rot = planner.ik.racket_pose(q)
@@ -87,7 +87,9 @@ def test_replan_is_continuous(planner: HitPlanner) -> None:
         and np.allclose(dq2, dq, atol=1e-9)
         and np.allclose(ddq2, ddq, atol=1e-6)
     )
-    SafetyLayer(SPEC).check(second.trajectory, JointState(t=t1, names=SPEC.joint_names, q=q, dq=dq, ddq=ddq))
+    SafetyLayer(SPEC, planner.config.safety).check(
+        second.trajectory, JointState(t=t1, names=SPEC.joint_names, q=q, dq=dq, ddq=ddq)
+    )
 
 
 def test_plan_commits_near_contact(planner: HitPlanner) -> None:
@@ -168,7 +170,7 @@ def test_a_swing_a_little_too_slow_is_tried_again_still_accelerating_at_contact(
             break
     assert found is not None, "no ball of the grid needed the second try"
     ball, res = found
-    SafetyLayer(SPEC).check(res.trajectory, ready())  # type: ignore[arg-type]
+    SafetyLayer(SPEC, plain.config.safety).check(res.trajectory, ready())  # type: ignore[arg-type]
     other = plain.plan(ball, ready(), TARGET)
     best = f"t={res.diagnostics.hit_t:.3f}: too slow"
     assert any(m.startswith(best) for m in other.diagnostics.tried)

@@ -1,4 +1,5 @@
-"""Tests of robots.safety: every kind of unsafe trajectory is rejected with its reason; safe ones pass."""
+"""Tests of robots.safety: every kind of unsafe trajectory is rejected with its reason; safe ones pass;
+the keep-out boxes are configuration; the margin grows the spheres; the linearised rule for the IK."""
 
 import dataclasses
 
@@ -6,13 +7,21 @@ import numpy as np
 import pytest
 
 import robots
-from robots.safety import KeepOutBox, SafetyConfig, SafetyLayer
+from robots.safety import KeepOutBox, SafetyConfig, SafetyLayer, lowest_heights
 from robots.spec import pose
 from robots.swing import swing, typical_swing
 from robots.trajectory import JointState, JointTrajectory
 from ttbot.errors import ConfigError, SafetyViolation
 
 SPEC = robots.load("kr6")
+# the table, a floor layer and the net as keep-out boxes (world frame [m]; the integration builds its
+# own from the table's dimensions, planning.keep_out)
+BOXES = (
+    KeepOutBox(name="table", lo=(-1.37, -0.7625, -0.76), hi=(1.37, 0.7625, 0.0)),
+    KeepOutBox(name="floor", lo=(-20.0, -20.0, -1.76), hi=(20.0, 20.0, -0.66)),
+    KeepOutBox(name="net", lo=(-0.02, -0.915, -0.76), hi=(0.02, 0.915, 0.1525)),
+)
+TABLE = SafetyConfig(keep_out=BOXES)
 
 
 def _rest(q, t=0.0):
@@ -44,7 +53,7 @@ def _find_pose(layer, zone, seed=0, a1=None):
 
 def test_typical_swing_from_the_current_state_passes():
     """A jerk-limited swing within all limits, starting at the arm's state, is accepted."""
-    SafetyLayer(SPEC).check(typical_swing(SPEC), _rest(SPEC.q_ready))
+    SafetyLayer(SPEC, TABLE).check(typical_swing(SPEC), _rest(SPEC.q_ready))
 
 
 def test_position_limit_breach_is_rejected_naming_the_joint():
@@ -53,7 +62,7 @@ def test_position_limit_breach_is_rejected_naming_the_joint():
     q = traj.q.copy()
     q[-1, 2] = SPEC.q_max[2] + 0.01
     with pytest.raises(SafetyViolation, match="joint_a3 is above its upper position limit"):
-        SafetyLayer(SPEC).check(_edit(traj, q=q))
+        SafetyLayer(SPEC, TABLE).check(_edit(traj, q=q))
 
 
 def test_speed_limit_breach_is_rejected():
@@ -62,7 +71,7 @@ def test_speed_limit_breach_is_rejected():
     dq = traj.dq.copy()
     dq[10, 0] = -1.01 * SPEC.dq_max[0]
     with pytest.raises(SafetyViolation, match="joint_a1 is over its speed limit"):
-        SafetyLayer(SPEC).check(_edit(traj, dq=dq))
+        SafetyLayer(SPEC, TABLE).check(_edit(traj, dq=dq))
 
 
 def test_acceleration_limit_breach_is_rejected():
@@ -71,12 +80,12 @@ def test_acceleration_limit_breach_is_rejected():
     ddq = traj.ddq.copy()
     ddq[5, 4] = 1.01 * SPEC.ddq_max[4]
     with pytest.raises(SafetyViolation, match="joint_a5 is over its acceleration limit"):
-        SafetyLayer(SPEC).check(_edit(traj, ddq=ddq))
+        SafetyLayer(SPEC, TABLE).check(_edit(traj, ddq=ddq))
 
 
 def test_start_far_from_the_current_state_is_rejected():
     """A trajectory whose position (or speed) at the state's time differs beyond tolerance is rejected."""
-    layer = SafetyLayer(SPEC)
+    layer = SafetyLayer(SPEC, TABLE)
     traj = typical_swing(SPEC)
     away = SPEC.q_ready.copy()
     away[1] += 0.2
@@ -90,12 +99,12 @@ def test_start_far_from_the_current_state_is_rejected():
 def test_trajectory_that_ended_before_now_is_rejected():
     """A trajectory whose last sample lies before the state's time is rejected."""
     with pytest.raises(SafetyViolation, match="before now"):
-        SafetyLayer(SPEC).check(typical_swing(SPEC), _rest(SPEC.q_ready, t=5.0))
+        SafetyLayer(SPEC, TABLE).check(typical_swing(SPEC), _rest(SPEC.q_ready, t=5.0))
 
 
 def test_non_finite_and_foreign_trajectories_are_rejected():
     """NaN or inf in a trajectory, or other joint names, are rejected before anything else."""
-    layer = SafetyLayer(SPEC)
+    layer = SafetyLayer(SPEC, TABLE)
     traj = typical_swing(SPEC)
     q = traj.q.copy()
     q[3, 1] = np.nan
@@ -113,7 +122,7 @@ def test_non_finite_and_foreign_trajectories_are_rejected():
 def test_swing_into_a_keep_out_zone_is_rejected(zone):
     """A swing from the ready pose to a pose inside the zone (below the playing surface over the
     table, or near the floor) is rejected, naming the zone."""
-    layer = SafetyLayer(SPEC)
+    layer = SafetyLayer(SPEC, TABLE)
     # the floor pose is sought with A1 turned away from the table, so the swing meets the floor first
     target = _find_pose(layer, zone, a1=(-0.3, 0.3) if zone == "table" else (2.0, 2.9))
     traj = swing(SPEC, SPEC.q_ready, target)
@@ -124,7 +133,7 @@ def test_swing_into_a_keep_out_zone_is_rejected(zone):
 def test_racket_into_the_net_is_rejected():
     """With the arm placed near the net, a pose that puts the racket into the net is rejected."""
     near = dataclasses.replace(SPEC, base_pose=pose((-0.6, 0.0, -0.16)))
-    layer = SafetyLayer(near)
+    layer = SafetyLayer(near, TABLE)
     q = _find_pose(layer, "net")
     with pytest.raises(SafetyViolation, match="enters the net zone"):
         layer.check_pose(q)
@@ -144,3 +153,51 @@ def test_bad_config_is_refused():
         KeepOutBox(name="x", lo=(0, 0, 0), hi=(1, -1, 1))
     with pytest.raises(ConfigError, match="start_tolerance_q"):
         SafetyConfig(start_tolerance_q=0.0)
+
+
+def test_without_boxes_only_the_limits_apply():
+    """The default rules hold no keep-out box: a swing into the table passes them (it is the
+    configuration that keeps the arm out), while its limits are still checked."""
+    layer = SafetyLayer(SPEC)
+    target = _find_pose(SafetyLayer(SPEC, TABLE), "table", a1=(-0.3, 0.3))
+    traj = swing(SPEC, SPEC.q_ready, target)
+    layer.check(traj, _rest(SPEC.q_ready))
+    dq = traj.dq.copy()
+    dq[10, 0] = -1.01 * SPEC.dq_max[0]
+    with pytest.raises(SafetyViolation, match="joint_a1 is over its speed limit"):
+        layer.check(_edit(traj, dq=dq))
+
+
+def test_the_margin_grows_every_sphere():
+    """A box 2 mm in front of the blade centre's sphere does not hold the arm at the ready pose; with
+    3 mm of margin around every sphere it does."""
+    centres, radii, _ = SafetyLayer(SPEC).spheres(SPEC.q_ready)
+    c, r = centres[-1], radii[-1]  # the blade centre
+    box = KeepOutBox(name="front", lo=tuple(c + [r + 0.002, -0.01, -0.01]), hi=tuple(c + [0.05, 0.01, 0.01]))
+    config = SafetyConfig(keep_out=(box,))
+    SafetyLayer(SPEC, config).check_pose(SPEC.q_ready)
+    with pytest.raises(SafetyViolation, match="racket enters the front zone"):
+        SafetyLayer(SPEC, config, margin_m=0.003).check_pose(SPEC.q_ready)
+
+
+def test_lowest_heights_are_the_tops_of_the_boxes_under_each_sphere():
+    """Over the table a sphere keeps its radius above the surface, beside it above the floor layer,
+    over the net above the net; a sphere just beyond the table's edge by less than its radius still
+    counts as over it; with no box there is no floor."""
+    pts = np.array([[-1.0, 0.0, 0.3], [-1.6, 0.0, 0.3], [0.0, 0.3, 0.3], [-1.37 - 0.05, 0.0, 0.3]])
+    radii = np.array([0.01, 0.02, 0.03, 0.06])
+    np.testing.assert_allclose(lowest_heights(BOXES, pts, radii), [0.01, -0.64, 0.1825, 0.06])
+    assert np.all(lowest_heights((), pts, radii) == -np.inf)
+
+
+def test_a_sphere_at_its_lowest_height_is_outside_every_box():
+    """Random spheres lifted just above their lowest height lie in no keep-out box (the exact check
+    agrees with the linearised rule)."""
+    rng = np.random.default_rng(0)
+    pts = rng.uniform([-2.5, -1.5, -1.0], [2.5, 1.5, 0.5], (500, 3))
+    radii = rng.uniform(0.005, 0.1, 500)
+    pts[:, 2] = lowest_heights(BOXES, pts, radii) + 1e-6
+    lo = np.array([b.lo for b in BOXES])[None] - radii[:, None, None]
+    hi = np.array([b.hi for b in BOXES])[None] + radii[:, None, None]
+    inside = np.all((pts[:, None] > lo) & (pts[:, None] < hi), axis=2)
+    assert not inside.any()

@@ -182,7 +182,7 @@ def _bench_plan(args: argparse.Namespace) -> int:
     offsets: list[float] = []
     reasons: dict[str, int] = {}
     stages: dict[str, list[float]] = {}
-    safety = SafetyLayer(spec)
+    safety = SafetyLayer(spec, planner.config.safety)
     safety_ms: list[float] = []
     rejected: list[str] = []
     first_err: list[float] = []

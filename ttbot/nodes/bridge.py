@@ -7,7 +7,8 @@ prefix (default `tt`):
 * `<prefix>/arm/command`  JointTrajectory, client -> bridge. Times in the
   bridge's clock (`JointState.t`); each one replaces the current trajectory
   once the safety layer accepts it (limits, start near the current state,
-  keep-out zones); a rejected one leaves the arm on its current course.
+  the table's keep-out zones, `planning.keep_out`); a rejected one leaves the
+  arm on its current course.
 * `<prefix>/arm/control`  ArmCommand, client -> bridge: `estop` (always
   wins, latched), `stop` (brake to rest, later commands accepted), `resume`
   (release the e-stop; only at rest).
@@ -33,6 +34,7 @@ import threading
 import time
 from dataclasses import dataclass
 
+from planning.keep_out import table_safety
 from robots.commander import Status
 from robots.driver import Driver
 from robots.safety import SafetyConfig, SafetyLayer
@@ -91,7 +93,7 @@ class Bridge:
         self.spec, self.bus = spec, bus
         self.config = config or BridgeConfig()
         self.world = build_world(robot=spec)
-        self.driver = MujocoDriver(self.world.model, self.world.data, spec)
+        self.driver = MujocoDriver(self.world.model, self.world.data, spec, safety=table_safety())
         self.driver.set_state(spec.q_ready)
         self.commands = bus.queue("command", JointTrajectory)
         self.controls = bus.queue("arm_control", ArmCommand)
@@ -166,12 +168,13 @@ class ZenohDriver(Driver):
     """The client side: an arm served on Zenoh by a `Bridge` or a hardware bridge.
 
     `send` checks the trajectory with the safety layer against the latest state before publishing it
-    (the bridge checks again and has the last word; its verdict arrives in its heartbeat, `status`).
+    (the bridge checks again and has the last word; its verdict arrives in its heartbeat, `status`);
+    `safety` defaults to the table's rules, as the bridge's.
     """
 
     def __init__(self, spec: RobotSpec, bus: Bus, safety: SafetyConfig | None = None) -> None:
         self.spec, self.bus = spec, bus
-        self.safety = SafetyLayer(spec, safety)
+        self.safety = SafetyLayer(spec, safety or table_safety())
         self._states = bus.latest("state", JointState)
         self._beats = bus.queue("heartbeat", Heartbeat)
         self._cmd = bus.publisher("command")
