@@ -3,8 +3,9 @@
 `HitPlanner(spec).plan(prediction, state, target_xy) -> PlanResult` is the entry point; the parts:
 `region` (the reachable hitting region), `hit_point` (scored candidates), `racket` (mirror law and
 the return's boundary problem), `ik` (OSQP QPs on the arm's kinematics, `robots.kinematics`),
-`motion` (Ruckig), `keep_out` (the table, the floor and the net as the keep-out boxes of the
-drivers' safety layer, `robots.safety`, which checks every plan).
+`motion` (Ruckig), `stroke` (one candidate to a swing that the drivers' safety layer,
+`robots.safety`, accepts), `keep_out` (the table, the floor and the net as that layer's keep-out
+boxes).
 """
 
 from planning.planner import HitPlanner, HitPlannerConfig, PlanDiagnostics, PlanResult

@@ -7,8 +7,9 @@ import pytest
 from predictions import physics_prediction as predict
 
 import robots
-from planning.planner import HitPlanner, spin_at
+from planning.planner import HitPlanner
 from planning.racket import impact
+from planning.stroke import spin_at
 from prediction.physics import fly_until_table
 from prediction.types import BallPrediction
 from robots.safety import SafetyLayer
