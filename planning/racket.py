@@ -270,6 +270,24 @@ class RacketState(NamedTuple):
     jacobian: FloatArray
 
 
+def _broyden(
+    virt: FloatArray, res: FloatArray, jac: FloatArray, prev: tuple[FloatArray, FloatArray] | None
+) -> tuple[FloatArray, FloatArray, tuple[FloatArray, FloatArray]]:
+    """One step of Broyden's method on the virtual aim `virt` with residual `res` there: the
+    Jacobian `jac` updated (in place) from the previous (aim, residual) `prev`, then the Newton step.
+    Returns the next aim, the Jacobian (I again if it became singular) and (virt, res)."""
+    if prev is not None:
+        dx, df = virt - prev[0], res - prev[1]
+        if float(dx @ dx) > 1e-12:
+            jac += np.outer(df - jac @ dx, dx) / float(dx @ dx)
+    prev = (virt.copy(), res)
+    try:
+        step = np.linalg.solve(jac, res)
+    except np.linalg.LinAlgError:
+        step, jac = res, np.eye(3)
+    return virt - step, jac, prev
+
+
 def aim(
     pos: FloatArray, v_in: FloatArray, w_in: FloatArray, target: FloatArray, model: RacketModel | None = None,
     cfg: PhysicsConfig = DEFAULT, guess: FloatArray | None = None, jacobian: FloatArray | None = None,
@@ -317,20 +335,11 @@ def aim(
                 n, v_r, v_out, w_out, shot.landing, clearance, shot.flight_s, it, virt.copy(), jac.copy()
             )
         # residual F(virtual aim) = (landing - target, net height - wanted); the net row is void when
-        # the speed cap decides the arc. Broyden's update of the Jacobian (I at the start).
+        # the speed cap decides the arc
         res = np.array(
             [shot.landing[0] - target[0], shot.landing[1] - target[1], 0.0 if capped else shot.net_z - z_net]
         )
-        if prev is not None:
-            dx, df = virt - prev[0], res - prev[1]
-            if float(dx @ dx) > 1e-12:
-                jac += np.outer(df - jac @ dx, dx) / float(dx @ dx)
-        prev = (virt.copy(), res)
-        try:
-            step = np.linalg.solve(jac, res)
-        except np.linalg.LinAlgError:
-            step, jac = res, np.eye(3)
-        virt = virt - step
+        virt, jac, prev = _broyden(virt, res, jac, prev)
     miss = float(np.linalg.norm(target - shot.landing)) if shot else math.nan
     raise PlanningError(
         f"aim: no return lands within {m.aim_tolerance_m} m of the target after {m.max_iterations} "
