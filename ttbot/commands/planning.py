@@ -43,6 +43,7 @@ import argparse
 import json
 import math
 import time
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -148,73 +149,100 @@ def _pct(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
 
-def _bench_plan(args: argparse.Namespace) -> int:
-    import robots
-    from perception.rig import load_rig
-    from planning.hit_point import candidates
-    from planning.planner import HitPlanner
-    from planning.racket import impact
-    from prediction.estimator import EstimatorConfig
-    from prediction.physics import fly_until_table
-    from robots.safety import SafetyLayer
-    from robots.trajectory import JointState
-    from sim.flight import fly
-    from sim.launcher import launch
-    from sim.trial import LatencyModel
-    from ttbot.errors import InputError, SafetyViolation
+@dataclass
+class _Tally:
+    """What the benchmark gathers over the balls (the module docstring's figures, before percentiles)."""
 
-    if args.n < 1:
-        raise InputError(f"--n must be >= 1, got {args.n}")
-    target = _target(args.target)
-    spec = robots.load(args.robot)
-    tic = time.perf_counter()
-    planner = HitPlanner(spec)
-    setup_s = time.perf_counter() - tic
-    balls = launch(args.distribution, args.n, args.seed)
-    rig = load_rig(args.rig)
-    frame_dt, latency = 1.0 / rig.trigger_hz, LatencyModel().perception_s
-    init_points = EstimatorConfig().init_points
-    leads: list[float] = []
-    plan_ms: list[float] = []
-    plan_cpu_ms: list[float] = []
-    replan_ms: list[float] = []
-    aim_err: list[float] = []
-    offsets: list[float] = []
-    reasons: dict[str, int] = {}
-    stages: dict[str, list[float]] = {}
-    safety = SafetyLayer(spec, planner.config.safety)
-    safety_ms: list[float] = []
-    rejected: list[str] = []
-    first_err: list[float] = []
-    first_off: list[float] = []
-    replan_reasons: dict[str, int] = {}
-    n_tried: list[int] = []
-    n_reach = n_feasible = later = 0
-    retry_ms: list[float] = []
-    for i, ball in enumerate(balls):
+    leads: list[float] = field(default_factory=list)
+    plan_ms: list[float] = field(default_factory=list)
+    plan_cpu_ms: list[float] = field(default_factory=list)
+    replan_ms: list[float] = field(default_factory=list)
+    retry_ms: list[float] = field(default_factory=list)
+    aim_err: list[float] = field(default_factory=list)
+    offsets: list[float] = field(default_factory=list)
+    first_err: list[float] = field(default_factory=list)
+    first_off: list[float] = field(default_factory=list)
+    reasons: dict[str, int] = field(default_factory=dict)
+    replan_reasons: dict[str, int] = field(default_factory=dict)
+    stages: dict[str, list[float]] = field(default_factory=dict)
+    safety_ms: list[float] = field(default_factory=list)
+    rejected: list[str] = field(default_factory=list)
+    n_tried: list[int] = field(default_factory=list)
+    n_reach: int = 0
+    n_feasible: int = 0
+    later: int = 0
+
+
+class _PlanBench:
+    """`ttbot bench plan` (the module docstring): the balls' flights, the plans where the closed loop
+    makes them, and the figures."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        import robots
+        from perception.rig import load_rig
+        from planning.planner import HitPlanner
+        from prediction.estimator import EstimatorConfig
+        from robots.safety import SafetyLayer
+        from sim.trial import LatencyModel
+
+        self.args, self.target = args, _target(args.target)
+        self.spec = robots.load(args.robot)
+        tic = time.perf_counter()
+        self.planner = HitPlanner(self.spec)
+        self.setup_s = time.perf_counter() - tic
+        self.rig = load_rig(args.rig)
+        self.frame_dt, self.latency = 1.0 / self.rig.trigger_hz, LatencyModel().perception_s
+        self.init_points = EstimatorConfig().init_points
+        self.safety = SafetyLayer(self.spec, self.planner.config.safety)
+        self.tally = _Tally()
+
+    def ball(self, i: int, ball: Any) -> None:
+        """Fly ball `i`, plan it as the loop would, and tally its figures."""
+        from sim.flight import fly
+
+        args, tally = self.args, self.tally
         flight = fly(ball, duration_s=1.6, sample_dt_s=0.002, stop_at="dead")
         tb = flight.first_bounce_t
         after = np.flatnonzero((flight.times > tb) & (flight.pos[:, 0] <= args.hit_plane_x))
         t_cross = float(flight.times[after[0]]) if len(after) else float(flight.times[-1])
-        seen_from, seen_until = _visible_from(flight, rig, frame_dt)
+        seen_from, seen_until = _visible_from(flight, self.rig, self.frame_dt)
         if not math.isfinite(seen_from):
-            reasons["never in view"] = reasons.get("never in view", 0) + 1
-            continue
-        t_first = seen_from + (init_points - 1) * frame_dt  # the predictor's first prediction
+            tally.reasons["never in view"] = tally.reasons.get("never in view", 0) + 1
+            return
+        t_first = seen_from + (self.init_points - 1) * self.frame_dt  # the predictor's first prediction
         if args.lead_s is not None:
             t_first = max(t_first, t_cross - args.lead_s)
         # each ball its own noise stream: a change to one ball's plans leaves the others' observations
         rng = np.random.default_rng([args.seed, i])
-        obs = _Observer(flight, args.obs_noise_m, rng, seen_from, seen_until, frame_dt)
+        obs = _Observer(flight, args.obs_noise_m, rng, seen_from, seen_until, self.frame_dt)
+        first, running, last_fail = self._plans(obs, t_first, seen_until)
+        if running is None:
+            if last_fail is not None:
+                key = last_fail.diagnostics.reason
+                if args.verbose:
+                    print(key, last_fail.diagnostics.tried)
+                tally.reasons[key] = tally.reasons.get(key, 0) + 1
+            return
+        self._check(first, running)
+        self._aims(flight, first, running)
+
+    def _plans(self, obs: _Observer, t_first: float, seen_until: float) -> tuple[Any, Any, Any]:
+        """Plan at every prediction, from the ready pose until a plan is found, then from the running
+        plan's commanded state until contact; the first plan found, the running one and the last
+        failed one (None each if none)."""
+        from planning.hit_point import candidates
+        from robots.trajectory import JointState
+
+        spec, planner, tally = self.spec, self.planner, self.tally
         planner.reset()
         running: Any = None
         first: Any = None
         attempts, last_fail, reach = 0, None, False
-        for t in np.arange(t_first, seen_until + 1e-9, frame_dt):
+        for t in np.arange(t_first, seen_until + 1e-9, self.frame_dt):
             pred = obs.predict(float(t))
             if pred is None:
                 continue
-            t_plan = pred.t + latency  # the prediction arrives the perception latency after its frame
+            t_plan = pred.t + self.latency  # the prediction arrives the perception latency after its frame
             if running is not None and t_plan >= running.diagnostics.hit_t:
                 break
             if running is None:
@@ -226,86 +254,116 @@ def _bench_plan(args: argparse.Namespace) -> int:
                 reach = bool(
                     candidates(pred, t_plan, spec.q_ready, spec.dq_max, planner.region, planner.config.hit)[0]
                 )
-                n_reach += reach
+                tally.n_reach += reach
             tic, cpu = time.perf_counter(), time.process_time()
-            res = planner.plan(pred, state, target)
+            res = planner.plan(pred, state, self.target)
             ms, cpu_ms = 1e3 * (time.perf_counter() - tic), 1e3 * (time.process_time() - cpu)
             if first is None:  # a plan from the ready pose: the first, or the next after one that failed
                 attempts += 1
-                if attempts == 1:
-                    plan_ms.append(ms)
-                    plan_cpu_ms.append(cpu_ms)
-                    for k, v in res.diagnostics.timings_ms.items():
-                        stages.setdefault(k, []).append(v)
-                    n_tried.append(len(res.diagnostics.tried) + (1 if res.ok else 0))
-                else:
-                    retry_ms.append(ms)
+                self._ready_plan(res, ms, cpu_ms, attempts)
                 if not res.ok:
                     last_fail = res
                     continue
                 first = res
-                n_feasible += reach
-                later += reach and attempts > 1
-                leads.append(res.diagnostics.hit_t - t_plan)
+                tally.n_feasible += reach
+                tally.later += reach and attempts > 1
+                tally.leads.append(res.diagnostics.hit_t - t_plan)
             else:
-                replan_ms.append(ms)
-                replan_reasons[res.diagnostics.reason] = replan_reasons.get(res.diagnostics.reason, 0) + 1
+                tally.replan_ms.append(ms)
+                reason = res.diagnostics.reason
+                tally.replan_reasons[reason] = tally.replan_reasons.get(reason, 0) + 1
             if res.ok:
                 running = res
-        if running is None:
-            if last_fail is not None:
-                key = last_fail.diagnostics.reason
-                if args.verbose:
-                    print(key, last_fail.diagnostics.tried)
-                reasons[key] = reasons.get(key, 0) + 1
-            continue
-        for plan in (first, running):  # the first plan and the one executed, checked by the layer
+        return first, running, last_fail
+
+    def _ready_plan(self, res: Any, ms: float, cpu_ms: float, attempts: int) -> None:
+        """Tally a plan from the ready pose: the ball's first (`attempts` 1), or a retry."""
+        tally = self.tally
+        if attempts == 1:
+            tally.plan_ms.append(ms)
+            tally.plan_cpu_ms.append(cpu_ms)
+            for k, v in res.diagnostics.timings_ms.items():
+                tally.stages.setdefault(k, []).append(v)
+            tally.n_tried.append(len(res.diagnostics.tried) + (1 if res.ok else 0))
+        else:
+            tally.retry_ms.append(ms)
+
+    def _check(self, first: Any, running: Any) -> None:
+        """The first plan and the one executed, checked again by the safety layer itself."""
+        from robots.trajectory import JointState
+        from ttbot.errors import SafetyViolation
+
+        for plan in (first, running):
+            traj = plan.trajectory
             tic = time.perf_counter()
             try:
-                safety.check(plan.trajectory, JointState(
-                    t=plan.trajectory.t0, names=spec.joint_names, q=plan.trajectory.q[0],
-                    dq=plan.trajectory.dq[0], ddq=plan.trajectory.ddq[0],
+                self.safety.check(traj, JointState(
+                    t=traj.t0, names=self.spec.joint_names, q=traj.q[0], dq=traj.dq[0], ddq=traj.ddq[0],
                 ))  # fmt: skip
             except SafetyViolation as exc:
-                rejected.append(exc.reason)
-            safety_ms.append(1e3 * (time.perf_counter() - tic))
-        err, off = _aim(flight, running.diagnostics, target, impact, fly_until_table, planner.config.racket)
-        aim_err.append(err if err is not None else math.inf)
-        offsets.append(off)
-        err, off = _aim(flight, first.diagnostics, target, impact, fly_until_table, planner.config.racket)
-        first_err.append(err if err is not None else math.inf)
-        first_off.append(off)
-    out: dict[str, Any] = {
-        "robot": spec.name,
-        "n": args.n,
-        "seed": args.seed,
-        "distribution": args.distribution,
-        "target": target.tolist(),
-        "plan_ms_p50": _pct(plan_ms, 50),
-        "plan_ms_p99": _pct(plan_ms, 99),
-        "plan_cpu_ms_p50": _pct(plan_cpu_ms, 50),
-        "plan_cpu_ms_p99": _pct(plan_cpu_ms, 99),
-        "replan_ms_p50": _pct(replan_ms, 50),
-        "replan_ms_p99": _pct(replan_ms, 99),
-        "lead_s": "first prediction" if args.lead_s is None else args.lead_s,
-        "lead_s_median": _pct(leads, 50),
-        "reachable_rate": n_reach / len(balls),
-        "feasible_rate": (n_feasible / n_reach) if n_reach else None,
-        "feasible_later": later,
-        "retry_ms_p50": _pct(retry_ms, 50),
-        "aim_error_m_median": _pct(aim_err, 50),
-        "aim_error_m_p90": _pct(aim_err, 90),
-        "contact_offset_m_median": _pct(offsets, 50),
-        "first_plan_aim_error_m_median": _pct(first_err, 50),
-        "first_plan_contact_offset_m_median": _pct(first_off, 50),
-        "replans": replan_reasons,
-        "safety_layer_rejections": len(rejected),
-        "safety_check_ms_p50": _pct(safety_ms, 50),
-        "stage_ms_mean": {k: float(np.mean(v)) for k, v in stages.items()},
-        "candidates_tried_mean": float(np.mean(n_tried)) if n_tried else None,
-        "planner_setup_s": setup_s,
-        "failures": reasons,
-    }
+                self.tally.rejected.append(exc.reason)
+            self.tally.safety_ms.append(1e3 * (time.perf_counter() - tic))
+
+    def _aims(self, flight: Any, first: Any, running: Any) -> None:
+        """The open-loop aim of the executed plan and of the first."""
+        from planning.racket import impact
+        from prediction.physics import fly_until_table
+
+        tally, target, racket = self.tally, self.target, self.planner.config.racket
+        err, off = _aim(flight, running.diagnostics, target, impact, fly_until_table, racket)
+        tally.aim_err.append(err if err is not None else math.inf)
+        tally.offsets.append(off)
+        err, off = _aim(flight, first.diagnostics, target, impact, fly_until_table, racket)
+        tally.first_err.append(err if err is not None else math.inf)
+        tally.first_off.append(off)
+
+    def figures(self, n_balls: int) -> dict[str, Any]:
+        """The benchmark's figures (the module docstring), in the order they are printed."""
+        args, t = self.args, self.tally
+        return {
+            "robot": self.spec.name,
+            "n": args.n,
+            "seed": args.seed,
+            "distribution": args.distribution,
+            "target": self.target.tolist(),
+            "plan_ms_p50": _pct(t.plan_ms, 50),
+            "plan_ms_p99": _pct(t.plan_ms, 99),
+            "plan_cpu_ms_p50": _pct(t.plan_cpu_ms, 50),
+            "plan_cpu_ms_p99": _pct(t.plan_cpu_ms, 99),
+            "replan_ms_p50": _pct(t.replan_ms, 50),
+            "replan_ms_p99": _pct(t.replan_ms, 99),
+            "lead_s": "first prediction" if args.lead_s is None else args.lead_s,
+            "lead_s_median": _pct(t.leads, 50),
+            "reachable_rate": t.n_reach / n_balls,
+            "feasible_rate": (t.n_feasible / t.n_reach) if t.n_reach else None,
+            "feasible_later": t.later,
+            "retry_ms_p50": _pct(t.retry_ms, 50),
+            "aim_error_m_median": _pct(t.aim_err, 50),
+            "aim_error_m_p90": _pct(t.aim_err, 90),
+            "contact_offset_m_median": _pct(t.offsets, 50),
+            "first_plan_aim_error_m_median": _pct(t.first_err, 50),
+            "first_plan_contact_offset_m_median": _pct(t.first_off, 50),
+            "replans": t.replan_reasons,
+            "safety_layer_rejections": len(t.rejected),
+            "safety_check_ms_p50": _pct(t.safety_ms, 50),
+            "stage_ms_mean": {k: float(np.mean(v)) for k, v in t.stages.items()},
+            "candidates_tried_mean": float(np.mean(t.n_tried)) if t.n_tried else None,
+            "planner_setup_s": self.setup_s,
+            "failures": t.reasons,
+        }
+
+
+def _bench_plan(args: argparse.Namespace) -> int:
+    from sim.launcher import launch
+    from ttbot.errors import InputError
+
+    if args.n < 1:
+        raise InputError(f"--n must be >= 1, got {args.n}")
+    bench = _PlanBench(args)
+    balls = launch(args.distribution, args.n, args.seed)
+    for i, ball in enumerate(balls):
+        bench.ball(i, ball)
+    out = bench.figures(len(balls))
     if args.json:
         print(json.dumps(out))
         return 0
