@@ -37,12 +37,11 @@ def pinocchio_timings(spec: RobotSpec, n: int = 20000, seed: int = 0) -> dict[st
     return out
 
 
-def swing_tracking(spec: RobotSpec, duration_s: float = 0.3) -> dict[str, Any]:
-    """Track `typical_swing` in the MuJoCo world at 1 kHz; joint errors [mrad], torques [N m]."""
+def swing_tracking(spec: RobotSpec, world: Any, duration_s: float = 0.3) -> dict[str, Any]:
+    """Track `typical_swing` at 1 kHz in a MuJoCo `world` holding the arm of `spec` (one with `model`,
+    `data`, `t` [s] and `step()`, as `sim.world.build_world` makes); joint errors [mrad], torques [N m]."""
     from robots.mujoco_driver import MujocoDriver
-    from sim.world import build_world
 
-    world = build_world(robot=spec)
     drv = MujocoDriver(world.model, world.data, spec)
     drv.set_state(spec.q_ready)
     traj = typical_swing(spec, t0=world.t, duration_s=duration_s)

@@ -20,6 +20,7 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
 def _bench_robot(args: argparse.Namespace) -> int:
     import robots
     from robots import bench
+    from sim.world import build_world
     from ttbot.errors import InputError
 
     if args.n < 1:
@@ -29,7 +30,7 @@ def _bench_robot(args: argparse.Namespace) -> int:
         "robot": spec.name,
         "joints": list(spec.joint_names),
         "pinocchio": bench.pinocchio_timings(spec, n=args.n),
-        "swing": bench.swing_tracking(spec),
+        "swing": bench.swing_tracking(spec, build_world(robot=spec)),
         "torque_needs": bench.torque_needs(spec),
         "hitting_region_coverage": bench.coverage(spec),
     }
