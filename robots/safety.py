@@ -1,6 +1,6 @@
 """The safety layer: what a trajectory must satisfy before any driver executes it.
 
-This is the one place the rules are written; the planner (`planning.planner`) checks its own plans
+This is the one place the rules are written; the planner (`planning.stroke`) checks its own plans
 with the same `SafetyLayer`, and the drivers' `Commander` checks every trajectory it is handed.
 `SafetyLayer.check(trajectory, state)` raises `SafetyViolation` (with the reason: which limit,
 which joint or body, at what time) when the trajectory
@@ -32,7 +32,9 @@ hence the sphere margins), the trajectory interpolated there as the drivers
 interpolate it (`JointTrajectory.positions`), however densely it is sampled.
 
 `lowest_heights` is the keep-out rule linearised for the IK: the height a
-sphere must keep to stay above every box under it.
+sphere must keep to stay above every box under it (it takes every box for one
+standing on the floor, as the table's, the net's and the floor layer are; the
+exact check above still judges the pose the IK finds).
 """
 
 from __future__ import annotations
