@@ -3,6 +3,7 @@ planning failure, and the ball's spin at the hit."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -78,3 +79,27 @@ def test_spin_decays_before_the_bounce_and_turns_at_it(case) -> None:  # noqa: A
     np.testing.assert_allclose(spin_at(pred, t_before), w0 * math.exp(-k * t_before), rtol=1e-12)
     decayed = w0 * math.exp(-k * t_after)
     assert np.linalg.norm(spin_at(pred, t_after) - decayed) > 1.0
+
+
+def test_the_check_grows_the_arm_by_the_configured_margin(case) -> None:  # noqa: ANN001
+    """The margin changes the check, not the swing: with a margin just below the swing's smallest
+    clearance to the keep-out boxes (at the check's instants, per axis as the boxes are grown) the
+    swing passes, just above it the candidate fails on the safety layer. (The table's box is raised
+    12 cm here, so that the racket passes within the margins the config allows.)"""
+    boxes = table_keep_out()
+    raised = dataclasses.replace(boxes[0], hi=(*boxes[0].hi[:2], 0.12))
+    safety = SafetyConfig(keep_out=(raised, *boxes[1:]))
+    traj = _plan(HitPlannerConfig(safety=safety, safety_margin_m=0.0), case)[0].trajectory
+    layer = SafetyLayer(SPEC, safety)
+    _, qs = layer._collision_samples(traj, traj.t0)
+    centres, radii = layer.kinematics.sphere_centres(qs), layer.kinematics.spheres.radii
+    lo = np.array([b.lo for b in safety.keep_out])[None, None]
+    hi = np.array([b.hi for b in safety.keep_out])[None, None]
+    p = centres[:, :, None, :]
+    gap = np.max(np.maximum(lo - p, p - hi), axis=3) - radii[None, :, None]  # (T, N, K)
+    least = float(gap.min())
+    assert 2e-3 < least < 0.1
+    ok, _ = _plan(HitPlannerConfig(safety=safety, safety_margin_m=least - 1e-3), case)
+    np.testing.assert_array_equal(ok.trajectory.q, traj.q)
+    with pytest.raises(PlanningError, match="safety layer: keep-out"):
+        _plan(HitPlannerConfig(safety=safety, safety_margin_m=least + 1e-3), case)
