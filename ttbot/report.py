@@ -25,7 +25,7 @@ def _fmt(v: Any, pct: bool = False) -> str:
 def _kind_row(k: dict[str, Any]) -> str:
     lo, hi = k["return_rate_ci95"]
     ci = f"(95 % CI {100 * lo:.1f}-{100 * hi:.1f} %)"
-    return f"{k['counted']} of {k['n']}, {_fmt(k['return_rate'], True)}  {ci}"
+    return f"{k['counted']} counted of {k['n']}, {_fmt(k['return_rate'], True)} returned  {ci}"
 
 
 def print_table(s: dict[str, Any]) -> None:
@@ -45,8 +45,8 @@ def print_table(s: dict[str, Any]) -> None:
             f"{_fmt(s['obs_to_command_ms_p50'])} / {_fmt(s['obs_to_command_ms_p99'])} ms",
         ),
         *[
-            (f"{kind}: counted of played, returned", _kind_row(s[kind]))
-            for kind in ("serves", "rally")
+            (label, _kind_row(s[kind]))
+            for kind, label in (("serves", "serves"), ("rally", "rally balls"))
             if kind in s and s[kind]["n"]
         ],
         ("messages lost", str(s["messages"]["lost"])),
