@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from sim.launcher import launch
-from ttbot.trials import TrialsConfig, run_trials, wilson
+from ttbot.trials import TrialsConfig, run_trials
 
 
 def signature(result):
@@ -72,10 +72,3 @@ def test_ball_file_trials(tmp_path):
     result = run_trials(TrialsConfig(n=5, balls=str(p), camera_mode="projected"), progress=False)
     assert result.summary["n"] == 2
     np.testing.assert_allclose(result.records[0].ball.vel, balls[0].vel)
-
-
-def test_wilson_interval():
-    """The Wilson interval brackets the rate and matches a textbook value (9/10 -> 0.596-0.982)."""
-    lo, hi = wilson(9, 10)
-    assert lo == pytest.approx(0.5958, abs=1e-3) and hi == pytest.approx(0.9821, abs=1e-3)
-    assert wilson(0, 0) == (0.0, 1.0)

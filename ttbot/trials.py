@@ -9,7 +9,6 @@ number of workers and whether the nodes are threads or OS processes.
 
 from __future__ import annotations
 
-import math
 import multiprocessing as mp
 import os
 import signal
@@ -24,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from sim import stats
 from sim.ballfile import read_balls
 from sim.launcher import Ball, launch
 from sim.referee import OUTCOMES
@@ -307,35 +307,6 @@ class _Ticker:
         self.bar.update(k)
 
 
-def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95 % Wilson score interval of a rate k / n."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
-
-
-def _pct(values: list[float], q: float) -> float | None:
-    return float(np.percentile(values, q)) if values else None
-
-
-def _kind_summary(records: list[TrialRecord]) -> dict[str, Any]:
-    """Counts and rates of one kind of ball (serves or rally balls): played, counted, hit, returned."""
-    counted = [r for r in records if r.outcome != "invalid_incoming"]
-    hits = sum(r.outcome in ("returned", "hit_net", "hit_out") for r in counted)
-    returned = sum(r.outcome == "returned" for r in counted)
-    n = len(counted)
-    return {
-        "n": len(records),
-        "counted": n,
-        "hit_rate": hits / n if n else None,
-        "return_rate": returned / n if n else None,
-        "return_rate_ci95": list(wilson(returned, n)),
-    }
-
-
 def summarize(
     records: list[TrialRecord], messages: dict[str, Any], play_s: float, config: TrialsConfig
 ) -> dict[str, Any]:
@@ -343,37 +314,27 @@ def summarize(
     slowest worker's, once its world and nodes are up): `trials_per_s` is the throughput, set-up
     excluded; `wall_s` (added by `run_trials`) includes it."""
     outcomes = Counter(r.outcome for r in records)
-    invalid = outcomes.get("invalid_incoming", 0)
-    counted = len(records) - invalid
-    hits = sum(outcomes.get(k, 0) for k in ("returned", "hit_net", "hit_out"))
-    returned = outcomes.get("returned", 0)
     valid = [r for r in records if r.outcome != "invalid_incoming"]
     landing = [r.landing_error_m for r in valid if r.landing_error_m is not None]
     on_target = sum(1 for e in landing if e <= ON_TARGET_M)
     pred_err = [r.prediction_error_at_hit_mm for r in valid if r.prediction_error_at_hit_mm is not None]
     plan_ms = [v for r in records for v in r.plan_ms]
     o2c = [v for r in records for v in r.obs_to_command_ms]
-    rate = lambda k: (k / counted) if counted else None  # noqa: E731
+    overall = stats.rates([r.outcome for r in records])
     return {
+        **overall,
+        "on_target_rate": on_target / len(valid) if valid else None,
+        "landing_error_m_median": stats.percentile(landing, 50),
+        "outcomes": {k: outcomes.get(k, 0) for k in OUTCOMES},
         **{
-            kind: _kind_summary([r for r in records if r.serve == (kind == "serves")])
+            kind: stats.rates([r.outcome for r in records if r.serve == (kind == "serves")])
             for kind in ("serves", "rally")
         },
-        "n": len(records),
-        "counted": counted,
-        "invalid_incoming": invalid,
-        "hit_rate": rate(hits),
-        "return_rate": rate(returned),
-        "hit_rate_ci95": list(wilson(hits, counted)),
-        "return_rate_ci95": list(wilson(returned, counted)),
-        "on_target_rate": rate(on_target),
-        "landing_error_m_median": _pct(landing, 50),
-        "outcomes": {k: outcomes.get(k, 0) for k in OUTCOMES},
-        "prediction_error_at_hit_mm_median": _pct(pred_err, 50),
-        "plan_ms_p50": _pct(plan_ms, 50),
-        "plan_ms_p99": _pct(plan_ms, 99),
-        "obs_to_command_ms_p50": _pct(o2c, 50),
-        "obs_to_command_ms_p99": _pct(o2c, 99),
+        "prediction_error_at_hit_mm_median": stats.percentile(pred_err, 50),
+        "plan_ms_p50": stats.percentile(plan_ms, 50),
+        "plan_ms_p99": stats.percentile(plan_ms, 99),
+        "obs_to_command_ms_p50": stats.percentile(o2c, 50),
+        "obs_to_command_ms_p99": stats.percentile(o2c, 99),
         "messages": {"per_key": messages, "lost": sum(v.get("lost", 0) for v in messages.values())},
         "safety_rejections": sum(r.rejected for r in records),
         "trials_per_s": len(records) / play_s if play_s > 0 else None,

@@ -48,6 +48,8 @@ from typing import Any
 
 import numpy as np
 
+from sim.stats import percentile as _pct
+
 
 def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
     """Add this family's commands to `sub` and its benchmarks to `bench`."""
@@ -143,10 +145,6 @@ def _aim(
     land = fly_until_table(p_true, v_out, w_out)
     err = float(np.linalg.norm(land.pos[0, :2] - target)) if math.isfinite(float(land.t[0])) else None
     return err, float(np.linalg.norm(p_true - np.array(d.ball_pos)))
-
-
-def _pct(values: list[float], q: float) -> float | None:
-    return float(np.percentile(values, q)) if values else None
 
 
 @dataclass
