@@ -173,8 +173,3 @@ class Camera:
         z = self.to_camera(points)[:, 2]
         with np.errstate(divide="ignore"):
             return np.where(z > 0, np.sqrt(self.K[0, 0] * self.K[1, 1]) * radius_m / z, np.nan)
-
-    @property
-    def fovy_deg(self) -> float:
-        """Vertical field of view [deg] (for renderers that take it), `2 atan(h / (2 fy))`."""
-        return float(np.degrees(2 * np.arctan2(self.height / 2, self.K[1, 1])))

@@ -154,11 +154,6 @@ class HittingRegion:
         idx = np.argwhere(self.occupied)
         return self.lo + idx.min(axis=0) * self.cell, self.lo + (idx.max(axis=0) + 1) * self.cell
 
-    @property
-    def volume_m3(self) -> float:
-        """Volume of the occupied cells [m^3]."""
-        return float(self.occupied.sum()) * self.cell**3
-
 
 def _key(spec: RobotSpec, config: RegionConfig) -> str:
     h = hashlib.sha256()

@@ -215,13 +215,6 @@ class BallEstimator:
         h = self._hist[-n:]
         return np.array([s.t for s in h]), np.array([s.z for s in h]).reshape(-1, 3)
 
-    def predict_to(self, t: float) -> Estimate | None:
-        """The belief propagated (not updated) to time `t` >= the last observation [s]."""
-        if self._x is None:
-            return None
-        x, p, _ = self._propagate(self._x, self._p, t - self._t)
-        return Estimate(t, x[0:3], x[3:6], x[6:9], p, self._n)
-
     # -- internals --------------------------------------------------------------------------------
     def _obs_cov(self, cov: object | None) -> FloatArray | None:
         c = self.config

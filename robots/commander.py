@@ -66,11 +66,6 @@ class Commander:
         s = self._status
         return Status(s.mode, s.reason, s.since, rejected=self._counts[0], accepted=self._counts[1])
 
-    @property
-    def estopped(self) -> bool:
-        """Whether the e-stop is engaged."""
-        return self._estop
-
     def _set(self, mode: str, reason: str, t: float) -> None:
         if mode != self._status.mode or reason != self._status.reason:
             (log.warning if mode in ("stopping", "estop") else log.info)(

@@ -17,7 +17,7 @@ import numpy as np
 
 from prediction.recorded import json_lines, json_object, vector
 from prediction.table import BALL_RADIUS_M, FLOOR_Z_M
-from sim.launcher import Ball
+from sim.ball import Ball
 from ttbot.errors import InputError
 
 REQUIRED = {"pos": 3, "vel": 3, "spin": 3}

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from prediction.table import BALL_RADIUS_M
-from sim.launcher import Ball
+from sim.ball import Ball
 from sim.referee import Referee, TrialEvent
 from sim.world import World, WorldConfig, build_world
 from ttbot.errors import ConfigError

@@ -20,51 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from sim.ball import Ball
+from sim.flight import fly
 from ttbot.config import check
 from ttbot.errors import ConfigError
 
 FloatArray = NDArray[np.float64]
 SPIN_TYPES = ("topspin", "backspin", "sidespin", "none")
-
-
-def _ro(a: object, n: int) -> FloatArray:
-    arr = np.array(a, dtype=np.float64, copy=True).reshape(n)
-    arr.setflags(write=False)
-    return arr
-
-
-@dataclass(frozen=True)
-class Ball:
-    """An incoming ball's state just after release (world frame).
-
-    Attributes:
-        pos: centre [m]. vel: velocity [m/s]. spin: angular velocity [rad/s].
-        target: landing target (x, y) [m] on the opponent's half, or None for the trial's default.
-        spin_type: "topspin", "backspin", "sidespin", "none" or "file" (from a ball file).
-    """
-
-    pos: FloatArray
-    vel: FloatArray
-    spin: FloatArray
-    target: FloatArray | None = None
-    spin_type: str = "file"
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "pos", _ro(self.pos, 3))
-        object.__setattr__(self, "vel", _ro(self.vel, 3))
-        object.__setattr__(self, "spin", _ro(self.spin, 3))
-        if self.target is not None:
-            object.__setattr__(self, "target", _ro(self.target, 2))
-
-    @property
-    def speed(self) -> float:
-        """Speed [m/s]."""
-        return float(np.linalg.norm(self.vel))
-
-    @property
-    def spin_rate(self) -> float:
-        """Spin magnitude [rad/s]."""
-        return float(np.linalg.norm(self.spin))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -183,8 +145,6 @@ def _refine(
     bounce on the server's half and kept only where its next bounce, with no net touched, is on the
     robot's half (`_legal_serve`).
     """
-    from sim.flight import fly
-
     aimed = "bounce_opponent" if serve else "bounce_robot"
     # what a miss of the aimed bounce says: a ball that first meets these was launched too low
     short = ("floor",) if serve else ("net", "bounce_opponent")
@@ -229,8 +189,6 @@ def _refine(
 def _legal_serve(ball: Ball) -> bool:
     """Whether a serve, flown alone in the MuJoCo world, bounces on the server's half, then clears the
     net and bounces on the robot's half between 0.15 and 1.30 m from the net (the robot's hitting room)."""
-    from sim.flight import fly
-
     flight = fly(ball, duration_s=2.0, sample_dt_s=0.05, stop_at="dead")
     kinds = [e.kind for e in flight.events]
     if kinds[:2] != ["bounce_opponent", "bounce_robot"]:

@@ -25,8 +25,8 @@ from prediction.types import BallState
 from robots.mujoco_driver import MujocoDriver
 from robots.spec import RobotSpec
 from robots.trajectory import JointState, JointTrajectory
+from sim.ball import Ball
 from sim.cameras import SyntheticCameraConfig, SyntheticCameras
-from sim.launcher import Ball
 from sim.referee import Referee
 from sim.world import WorldConfig, build_world, sample_ball
 from ttbot.config import check_range

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sim.ball import Ball
 from sim.flight import fly
-from sim.launcher import Ball
 from sim.referee import Referee
 
 ROBOT, OPP = np.array([-0.5, 0.0, 0.0]), np.array([0.6, 0.0, 0.0])

@@ -11,8 +11,9 @@ import pytest
 from prediction import physics as ph
 from prediction.coefficients import DEFAULT, PhysicsConfig
 from prediction.table import BALL_RADIUS_M
+from sim.ball import Ball
 from sim.flight import fly
-from sim.launcher import Ball, launch
+from sim.launcher import launch
 from sim.world import World, WorldConfig, build_world, mean_restitution, sample_ball
 from ttbot.errors import ConfigError
 

@@ -24,8 +24,9 @@ from typing import Any
 import numpy as np
 
 from sim import stats
+from sim.ball import Ball
 from sim.ballfile import read_balls
-from sim.launcher import Ball, launch
+from sim.launcher import launch
 from sim.referee import OUTCOMES
 from ttbot.config import check
 from ttbot.errors import ConfigError, TransportError

@@ -20,7 +20,7 @@ import numpy as np
 from perception.observation import BallObservation
 from prediction.types import BallPrediction
 from robots.trajectory import JointTrajectory
-from sim.launcher import Ball
+from sim.ball import Ball
 from sim.trial import TrialWorld
 from ttbot.errors import TransportError
 from ttbot.messages import Ack, FrameSet, Heartbeat, PlanSummary, TrialInfo

@@ -1,0 +1,51 @@
+"""An incoming ball's state just after release: what the launcher draws, a ball file holds and a
+trial plays (world frame, SI)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def _ro(a: object, n: int) -> FloatArray:
+    arr = np.array(a, dtype=np.float64, copy=True).reshape(n)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class Ball:
+    """An incoming ball's state just after release (world frame).
+
+    Attributes:
+        pos: centre [m]. vel: velocity [m/s]. spin: angular velocity [rad/s].
+        target: landing target (x, y) [m] on the opponent's half, or None for the trial's default.
+        spin_type: "topspin", "backspin", "sidespin", "none" or "file" (from a ball file).
+    """
+
+    pos: FloatArray
+    vel: FloatArray
+    spin: FloatArray
+    target: FloatArray | None = None
+    spin_type: str = "file"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pos", _ro(self.pos, 3))
+        object.__setattr__(self, "vel", _ro(self.vel, 3))
+        object.__setattr__(self, "spin", _ro(self.spin, 3))
+        if self.target is not None:
+            object.__setattr__(self, "target", _ro(self.target, 2))
+
+    @property
+    def speed(self) -> float:
+        """Speed [m/s]."""
+        return float(np.linalg.norm(self.vel))
+
+    @property
+    def spin_rate(self) -> float:
+        """Spin magnitude [rad/s]."""
+        return float(np.linalg.norm(self.spin))
