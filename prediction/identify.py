@@ -176,7 +176,6 @@ class _TrackFit:
         self.dt_s = dt_s
         self.duration = max((float(s.t[-1]) for s in self.segments), default=0.0) + 2 * dt_s
         self.start = np.array([self._initial(s) for s in self.segments]).reshape(-1, 6)
-        self.state = self.start.copy()
         self.spin = np.array([s.spin for s in self.segments]).reshape(-1, 3)
 
     @staticmethod
@@ -207,9 +206,9 @@ class _TrackFit:
         if n == 0:
             return []
         eps = np.array([1e-4] * 3 + [1e-3] * 3)
-        self.state = self.start.copy()
+        state = self.start.copy()
         for _ in range(iterations):
-            batch = np.repeat(self.state[:, None], 7, axis=1)
+            batch = np.repeat(state[:, None], 7, axis=1)
             for j in range(6):
                 batch[:, j + 1, j] += eps[j]
             pos = self._positions(batch.reshape(-1, 6), np.repeat(self.spin, 7, axis=0), cfg)
@@ -217,8 +216,8 @@ class _TrackFit:
                 r0 = (pos[i][0] - s.pos).ravel()
                 jac = ((pos[i][1:] - pos[i][0][None]).reshape(6, -1) / eps[:, None]).T
                 step, *_ = np.linalg.lstsq(jac, -r0, rcond=None)
-                self.state[i] += step
-        pos = self._positions(self.state, self.spin, cfg)
+                state[i] += step
+        pos = self._positions(state, self.spin, cfg)
         return [p[0] - s.pos for p, s in zip(pos, self.segments, strict=True)]
 
 
@@ -530,8 +529,9 @@ def lag_check(
 ) -> dict:
     """A diagnostic of the event data, not part of the identified ball: `fit_flight_and_lag` on the
     training split, and on the validation split the flights' residuals with that lag and drag and lift
-    (bounce time bias included, which neither fit sees), beside the same ball flown from the recorded
-    states as they are (what `ttbot sim fly` does with a ball file of them)."""
+    (bounce time bias included, which neither fit sees; the identified ball's is in the flight report),
+    beside the same ball flown from the recorded states as they are (what `ttbot sim fly` does with a
+    ball file of them)."""
     lag_cfg, lag_s = fit_flight_and_lag(train_f, train_s, cfg, event_weight=event_weight)
     return {
         "lag_ms": round(1000 * lag_s, 1),
@@ -540,9 +540,6 @@ def lag_check(
         "lift_max": round(lag_cfg.lift_max, 4),
         "val_with_lag": _flight_report(lagged(val_f, lag_cfg, lag_s), val_s, lag_cfg),
         "val_states_as_recorded": _flight_report(val_f, [], lag_cfg),
-        "val_identified_ball": {
-            "bounce_time_ms_median": _flight_report(val_f, [], cfg).get("bounce_time_ms_median")
-        },
     }
 
 

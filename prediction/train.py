@@ -565,12 +565,9 @@ def train_all(
             lead=lead,
         )  # fmt: skip
         model.bounce.load_state_dict(bounce_state)
-    else:
+    else:  # a new bounce network, its weights drawn from the seed set above (a deep copy draws none)
         metrics["flight"] = {"trained": False}
-        torch.manual_seed(cfg.seed)  # the new network's initial weights, reproducibly
         model.bounce = lstm.CorrectionLSTM(lstm.BOUNCE_IN, lstm.BOUNCE_OUT, model.config)
-        model.train()
-        rescale, zero_head = True, True
     if train_pure and train_flight:
         metrics["pure"] = fit(
             model.pure, train.pure_x, train.pure_y, val.pure_x, val.pure_y, cfg, "pure", prog("pure"),
@@ -584,9 +581,10 @@ def train_all(
     bx, by, rows, blead = _bounce_set(train, fc_tr, est_cfg.physics, horizon_s)
     bxv, byv, _, _ = _bounce_set(val, fc_va, est_cfg.physics, horizon_s)
     bw = None if weight is None else weight[rows]
+    new_bounce = not train_flight  # its own scaling, from no correction
     metrics["bounce"] = fit(
-        model.bounce, bx, by, bxv, byv, cfg, "bounce", prog("bounce"), rescale=rescale, weight=bw,
-        zero_head=zero_head, val_metric=judge(), lead=blead,
+        model.bounce, bx, by, bxv, byv, cfg, "bounce", prog("bounce"), rescale=rescale or new_bounce,
+        weight=bw, zero_head=zero_head or new_bounce, val_metric=judge(), lead=blead,
     )  # fmt: skip
     model.eval()
     return model, metrics

@@ -27,6 +27,7 @@ from ttbot.errors import ConfigError
 
 FloatArray = NDArray[np.float64]
 SPIN_TYPES = ("topspin", "backspin", "sidespin", "none")
+ROBOT_BOUNCE_X_M = (-1.30, -0.15)  # where a launched ball may bounce on the robot's half [m]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -181,19 +182,19 @@ def _refine(
         azim -= lateral / target
     if serve:
         return best[0] if best is not None and _legal_serve(best[0]) else None
-    if best is None or not -1.30 <= best[1][0] <= -0.15:
+    if best is None or not ROBOT_BOUNCE_X_M[0] <= best[1][0] <= ROBOT_BOUNCE_X_M[1]:
         return None
     return best[0]
 
 
 def _legal_serve(ball: Ball) -> bool:
     """Whether a serve, flown alone in the MuJoCo world, bounces on the server's half, then clears the
-    net and bounces on the robot's half between 0.15 and 1.30 m from the net (the robot's hitting room)."""
+    net and bounces on the robot's half within `ROBOT_BOUNCE_X_M` (the robot's hitting room)."""
     flight = fly(ball, duration_s=2.0, sample_dt_s=0.05, stop_at="dead")
     kinds = [e.kind for e in flight.events]
     if kinds[:2] != ["bounce_opponent", "bounce_robot"]:
         return False
-    return -1.30 <= flight.events[1].pos[0] <= -0.15
+    return ROBOT_BOUNCE_X_M[0] <= flight.events[1].pos[0] <= ROBOT_BOUNCE_X_M[1]
 
 
 def launch(distribution: str, n: int, seed: int) -> list[Ball]:

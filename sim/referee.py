@@ -118,9 +118,9 @@ class Referee:
         first_hit = kinds.index("racket") if "racket" in kinds else None
         incoming = kinds if first_hit is None else kinds[:first_hit]
         bounces = [k for k in incoming if k in ("bounce_robot", "bounce_opponent", "floor", "out")]
-        own = 1 if bounces and bounces[0] == "bounce_opponent" else 0  # a serve's bounce on its own half
+        own = int(self.serve)  # a serve's bounce on its own half comes first
         if own and len(bounces) > 1:
-            if bounces[1] != "bounce_robot" or "net" in incoming[: _nth(incoming, "bounce_robot", 0) + 1]:
+            if bounces[1] != "bounce_robot" or "net" in incoming[: incoming.index("bounce_robot")]:
                 return "invalid_incoming"  # a fault, or a let
         if first_hit is None:
             if len(bounces) <= own:
@@ -138,8 +138,3 @@ class Referee:
             if k in ("bounce_robot", "floor", "out", "arm"):
                 return "hit_net" if "net" in after[: after.index(k)] else "hit_out"
         return None
-
-
-def _nth(kinds: list[str], kind: str, n: int) -> int:
-    """Index of the n-th (0-based) `kind` in `kinds`."""
-    return [i for i, k in enumerate(kinds) if k == kind][n]

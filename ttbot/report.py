@@ -22,20 +22,18 @@ def _fmt(v: Any, pct: bool = False) -> str:
     return f"{100 * v:.1f} %" if pct else f"{v:.3g}"
 
 
-def _kind_row(k: dict[str, Any]) -> str:
-    lo, hi = k["return_rate_ci95"]
-    ci = f"(95 % CI {100 * lo:.1f}-{100 * hi:.1f} %)"
-    return f"{k['counted']} counted of {k['n']}, {_fmt(k['return_rate'], True)} returned  {ci}"
+def _rate(s: dict[str, Any], key: str, what: str = "") -> str:
+    """A rate of `sim.stats.rates` with its interval: "96.0 %<what>  (95 % CI 90.2-98.4 %)"."""
+    lo, hi = s[key + "_ci95"]
+    return f"{_fmt(s[key], True)}{what}  (95 % CI {100 * lo:.1f}-{100 * hi:.1f} %)"
 
 
 def print_table(s: dict[str, Any]) -> None:
     """The outcome rates as a plain-text table."""
-    lo, hi = s["hit_rate_ci95"]
-    rlo, rhi = s["return_rate_ci95"]
     rows = [
         ("trials", f"{s['n']} ({s['counted']} counted, {s['invalid_incoming']} invalid incoming)"),
-        ("hit rate", f"{_fmt(s['hit_rate'], True)}  (95 % CI {100 * lo:.1f}-{100 * hi:.1f} %)"),
-        ("return rate", f"{_fmt(s['return_rate'], True)}  (95 % CI {100 * rlo:.1f}-{100 * rhi:.1f} %)"),
+        ("hit rate", _rate(s, "hit_rate")),
+        ("return rate", _rate(s, "return_rate")),
         ("on target (< 0.2 m)", _fmt(s["on_target_rate"], True)),
         ("landing error median", f"{_fmt(s['landing_error_m_median'])} m"),
         ("prediction error at hit", f"{_fmt(s['prediction_error_at_hit_mm_median'])} mm (median)"),
@@ -45,9 +43,9 @@ def print_table(s: dict[str, Any]) -> None:
             f"{_fmt(s['obs_to_command_ms_p50'])} / {_fmt(s['obs_to_command_ms_p99'])} ms",
         ),
         *[
-            (label, _kind_row(s[kind]))
+            (label, f"{k['counted']} counted of {k['n']}, {_rate(k, 'return_rate', ' returned')}")
             for kind, label in (("serves", "serves"), ("rally", "rally balls"))
-            if kind in s and s[kind]["n"]
+            if (k := s.get(kind)) and k["n"]
         ],
         ("messages lost", str(s["messages"]["lost"])),
         ("trials per second", _fmt(s["trials_per_s"])),

@@ -112,7 +112,7 @@ def _print(r: dict, out: Path) -> None:
         print(f"  {k:18s} {v['value']:.3f}  published {lo}-{hi}{'' if v['inside'] else '  OUTSIDE'}")
     if lag := r.get("event_state_lag"):
         w, raw = lag["val_with_lag"], lag["val_states_as_recorded"]
-        t_id = lag["val_identified_ball"]["bounce_time_ms_median"]
+        t_id = r["flight"]["val"].get("bounce_time_ms_median")
         print(
             f"event state lag (a check of the event data, not in the ball): velocities fit best as measured "
             f"{lag['lag_ms']} ms after the event, with C_D {lag['drag_coefficient']:.3f}; val next bounce "

@@ -414,7 +414,8 @@ def _train_tracks(args: argparse.Namespace) -> int:
     if args.init:
         init, version = load_networks(args.init)
         prior |= {"init": Path(args.init).name, "version": version, "card": weights_card(args.init)}
-    if args.prior == "mixed" or (args.prior == "finetune" and not args.init):
+    sim_prior = args.prior == "mixed" or (args.prior == "finetune" and not args.init)  # flies sim flights
+    if sim_prior:
         rate_hz, jitter_s = _rig_timing(train_tracks)
         sim_train, sim_val = _sim_data(args, rate_hz, jitter_s)
         sx, sxv = tr.extract(sim_train, est_cfg, leads=args.prior == "mixed"), tr.extract(sim_val, est_cfg)
@@ -453,7 +454,7 @@ def _train_tracks(args: argparse.Namespace) -> int:
         command += f" --init {Path(args.init).name}"
     if args.networks != "both":
         command += f" --networks {args.networks}"
-    if args.prior == "mixed" or (args.prior == "finetune" and not args.init):
+    if sim_prior:
         command += f" --n-train {args.n_train}"
     command += f" --n-val {args.n_val} --distribution {args.distribution}"
     if args.prior == "mixed":
