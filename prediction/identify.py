@@ -36,6 +36,7 @@ from scipy.optimize import least_squares
 from prediction import physics as ph
 from prediction.coefficients import PhysicsConfig
 from prediction.recorded import Event, consecutive, first_bounce_bottom
+from prediction.table import NET_HEIGHT_M
 from ttbot.errors import InputError
 
 FloatArray = NDArray[np.float64]
@@ -153,6 +154,31 @@ class EventFlights:
 def landing(flights: EventFlights, cfg: PhysicsConfig) -> ph.TableCrossing:
     """Where the model flies each event flight down to the table's height."""
     return ph.fly_until_table(flights.pos, flights.vel, flights.spin, max_time_s=2.0, cfg=cfg)
+
+
+def net_clearance(flights: EventFlights, cfg: PhysicsConfig) -> FloatArray:
+    """How far [m] (N,) the model flies each event flight's ball above the net: the centre's height at
+    the net's plane (x = 0, linearly interpolated between samples) less the net's top and the ball's
+    radius; NaN for a flight whose event and recorded bounce lie on the same half (it never crosses).
+    Every recorded ball that crossed went over: a negative value is a flight the model puts in the net.
+    """
+    out = np.full(len(flights), np.nan)
+    crossing = np.sign(flights.pos[:, 0]) != np.sign(flights.bounce_pos[:, 0])
+    if not crossing.any():
+        return out
+    f = flights.subset(crossing)
+    horizon = float(np.max(f.dt)) + 0.1
+    roll = ph.rollout(f.pos, f.vel, f.spin, duration_s=horizon, cfg=cfg, bounces=False)
+    x, z = roll.pos[:, :, 0], roll.pos[:, :, 2]
+    side = np.sign(f.pos[:, 0])[:, None]
+    past = side * x <= 0  # on the other side of the net's plane
+    for row, b in enumerate(np.flatnonzero(crossing)):
+        j = int(np.argmax(past[row]))
+        if not past[row, j] or j == 0:
+            continue
+        frac = x[row, j - 1] / (x[row, j - 1] - x[row, j])
+        out[b] = z[row, j - 1] + frac * (z[row, j] - z[row, j - 1]) - NET_HEIGHT_M - cfg.ball_radius_m
+    return out
 
 
 def landing_errors(flights: EventFlights, cfg: PhysicsConfig) -> FloatArray:
@@ -431,6 +457,7 @@ def _flight_report(flights: EventFlights, segments: Sequence[Segment], cfg: Phys
             "bounce_xy_cm_p90": _pct(e, 90, 100),
             "reference_bounce_xy_cm_median": _pct(ref, 50, 100),
             "never_down": int(np.isnan(e).sum()),
+            "under_net": int(np.sum(net_clearance(flights, cfg) < 0)),
             "bounce_time_ms_median": _pct(cr.t - flights.dt, 50, 1000),
             "by_first_event": {
                 kind: {

@@ -117,6 +117,21 @@ def test_the_lag_check_finds_velocities_measured_after_the_event():
     assert np.nanmedian(e) < 0.01
 
 
+def test_net_clearance_is_the_height_over_the_net_where_a_flight_crosses_it():
+    """A shot flown from 1.5 m at the net's height with vz = 0 falls about g (1.5/8)^2/2 = 17 cm by the net:
+    it goes under; one with vz = 1.5 m/s goes over; a flight that stays on one half has no crossing."""
+    pos = np.array([[1.5, 0.0, 0.19], [1.5, 0.0, 0.19], [-0.5, 0.0, 0.2]])
+    vel = np.array([[-8.0, 0.0, 0.0], [-8.0, 0.0, 1.5], [-3.0, 0.0, 0.5]])
+    flights = idf.EventFlights(
+        pos, vel, np.zeros((3, 3)), np.array([[-1.0, 0.0, 0.02]] * 3), np.full(3, 0.3), ("a>b",) * 3
+    )
+    c = idf.net_clearance(flights, TRUE)
+    assert c[0] < -0.05 and c[1] > 0.05 and np.isnan(c[2])
+    # the first: no spin; drag makes it take longer to the net than in vacuum, so it falls further
+    vacuum = 0.19 - 9.81 * (1.5 / 8) ** 2 / 2 - 0.1525 - 0.02
+    assert vacuum - 0.04 < c[0] < vacuum
+
+
 def test_track_segments_fit_the_initial_state_inside():
     """A track the model flew (150 Hz, jittered stamps) is fitted to under 0.1 mm RMS with the true
     coefficients and worse with drag 20 % off: the tracks constrain the drag."""

@@ -113,12 +113,13 @@ def _print(r: dict, out: Path) -> None:
     if lag := r.get("event_state_lag"):
         w, raw = lag["val_with_lag"], lag["val_states_as_recorded"]
         t_id = r["flight"]["val"].get("bounce_time_ms_median")
+        under = r["flight"]["val"].get("under_net")
         print(
             f"event state lag (a check of the event data, not in the ball): velocities fit best as measured "
             f"{lag['lag_ms']} ms after the event, with C_D {lag['drag_coefficient']:.3f}; val next bounce "
             f"{w.get('bounce_xy_cm_median')} cm, bounce time bias {w.get('bounce_time_ms_median')} ms, "
-            f"tracks {w.get('track_rms_mm_median')} mm "
-            f"(identified ball: {t_id} ms); that ball flown from the states as recorded "
-            f"{raw.get('bounce_xy_cm_median')} cm"
+            f"tracks {w.get('track_rms_mm_median')} mm, {w.get('under_net')} under the net "
+            f"(identified ball: {t_id} ms, {under} under the net); that ball flown from the states as "
+            f"recorded {raw.get('bounce_xy_cm_median')} cm"
         )
     print(f"wrote {out} and {out.with_suffix('.card.json')}")
