@@ -127,20 +127,31 @@ def make_node(name: str, bus: Bus, config: NodeConfig):  # type: ignore[no-untyp
 
 
 class _Nodes:
-    """The perception, predictor and planner nodes, as threads of this process or as OS processes."""
+    """The perception, predictor and planner nodes, as threads of this process or as OS processes.
 
-    def __init__(self, config: TrialsConfig, node_config: NodeConfig, bus: Bus, port: int | None) -> None:
-        self.config, self.bus = config, bus
+    Every node has its own Zenoh session, as on a robot: a thread opens one in this process, a process
+    its own. Each connects to the simulator's session (loopback TCP on `port`; the nodes find one
+    another through it, by Zenoh's gossip, and connect directly), or, with
+    `config.zenoh_config`, opens from that file like the simulator's (a client configuration of the
+    user's router, say), so every message between the simulator and a node crosses a session.
+    """
+
+    def __init__(self, config: TrialsConfig, node_config: NodeConfig, port: int | None) -> None:
+        self.config = config
         self.stop = threading.Event()
         self.threads: list[threading.Thread] = []
         self.procs: list[subprocess.Popen[bytes]] = []
-        self.nodes: list[Any] = []
+        self.sessions: list[Any] = []
+        self.buses: list[Bus] = []
         self._errors: list[BaseException] = []
+        connect = [f"tcp/127.0.0.1:{port}"] if port is not None else []
         if config.processes:
-            assert port is not None
             fd, self._cfg_path = tempfile.mkstemp(suffix=".json", prefix="ttbot-node-")
             os.close(fd)
             node_config.to_file(self._cfg_path)
+            where = (
+                ["--zenoh-config", config.zenoh_config] if config.zenoh_config else ["--connect", *connect]
+            )
             for name in NODE_NAMES:
                 cmd = [
                     sys.executable,
@@ -150,17 +161,23 @@ class _Nodes:
                     name,
                     "--node-config",
                     self._cfg_path,
-                    "--connect",
-                    f"tcp/127.0.0.1:{port}",
+                    *where,
                 ]
                 self.procs.append(subprocess.Popen(cmd, stdin=subprocess.DEVNULL))
-        else:
+            return
+        try:
             for name in NODE_NAMES:
+                session = open_session(config.zenoh_config or None, connect=connect)
+                self.sessions.append(session)
+                bus = Bus(session, prefix=node_config.prefix)
+                self.buses.append(bus)
                 node = make_node(name, bus, node_config)
-                self.nodes.append(node)
                 th = threading.Thread(target=self._run, args=(node,), name=f"ttbot-{name}", daemon=True)
                 self.threads.append(th)
                 th.start()
+        except BaseException:
+            self.close_sessions()
+            raise
 
     def _run(self, node: Any) -> None:
         try:
@@ -176,7 +193,7 @@ class _Nodes:
                 raise TransportError(f"a node process exited with code {p.returncode}: {p.args!r}")
 
     def close(self, sim: SimNode) -> list[dict[str, dict[str, int]]]:
-        """Stop the nodes; the message counts of node processes."""
+        """Stop the nodes and close their sessions; the nodes' message counts."""
         parts: list[dict[str, dict[str, int]]] = []
         if self.procs:
             sim.bus.publisher("heartbeat").put(Heartbeat(t=0.0, node="sim", seq=0, status="shutdown"))
@@ -197,7 +214,14 @@ class _Nodes:
         self.stop.set()
         for th in self.threads:
             th.join(timeout=5)
+        parts += [bus.summary() for bus in self.buses]
+        self.close_sessions()
         return parts
+
+    def close_sessions(self) -> None:
+        for session in self.sessions:
+            session.close()
+        self.sessions = []
 
 
 def run_chunk(
@@ -214,9 +238,8 @@ def run_chunk(
     from sim.trial import LatencyModel, TrialConfig, TrialWorld
 
     prefix = config.prefix if config.workers == 1 else f"{config.prefix}/w{worker}"
-    port = free_loopback_port() if config.processes and not config.zenoh_config else None
-    listen = [f"tcp/127.0.0.1:{port}"] if port else ["tcp/127.0.0.1:0"]
-    session = open_session(config.zenoh_config or None, listen=listen)
+    port = None if config.zenoh_config else free_loopback_port()
+    session = open_session(config.zenoh_config or None, listen=[f"tcp/127.0.0.1:{port}"])
     try:
         bus = Bus(session, prefix=prefix)
         latency = LatencyModel(
@@ -229,7 +252,7 @@ def run_chunk(
             TrialConfig(latency=latency, ball_spread=config.ball_spread),
         )
         sim = SimNode(bus, world, timeout_s=config.timeout_s)
-        nodes = _Nodes(config, config.node_config(prefix), bus, port)
+        nodes = _Nodes(config, config.node_config(prefix), port)
         records: list[TrialRecord] = []
         t0 = time.perf_counter()
         try:
