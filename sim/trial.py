@@ -112,7 +112,7 @@ class TrialWorld:
         self.steps_per_frame = max(1, round(1.0 / (rig.trigger_hz * dt)))
         self.frame_dt = self.steps_per_frame * dt
         self.referee = Referee()
-        self.pending: list[JointTrajectory] = []
+        self.pending: list[tuple[float, JointTrajectory]] = []  # (when it acts [s], trajectory)
         self.rejected: list[str] = []
         self.seq = 0
         self.ball_at_hit: np.ndarray | None = None
@@ -157,34 +157,41 @@ class TrialWorld:
             return FrameData(self.t, self.seq, self.cameras.pixels(self.t, b.pos, b.vel), None)
         return FrameData(self.t, self.seq, None, self.cameras.frames(self.t, b.pos, b.vel))
 
-    def command(self, trajectory: JointTrajectory, caused_by_t: float) -> None:
-        """Queue a trajectory caused by the frame triggered at `caused_by_t` [s] (latency model)."""
+    def command(self, trajectory: JointTrajectory, caused_by_t: float, keep_clock: bool = False) -> None:
+        """Queue a trajectory caused by the frame triggered at `caused_by_t` [s] (latency model): it acts
+        at its start `t0`, or at `caused_by_t` plus the model's latency if that is later. Lockstep moves a
+        start that early to that instant; with `keep_clock` (real time, where a command arrives when it
+        arrives) the trajectory keeps its own clock and is taken up part-way, where it then is."""
         earliest = caused_by_t + self.config.latency.total_s
-        if trajectory.t0 < earliest - 1e-9:
+        due = max(trajectory.t0, earliest)
+        if trajectory.t0 < earliest - 1e-9 and not keep_clock:
             trajectory = dataclasses.replace(trajectory, t0=earliest)
-        self.pending.append(trajectory)
-        self.pending.sort(key=lambda tr: tr.t0)
+        self.pending.append((due, trajectory))
+        self.pending.sort(key=lambda p: p[0])
 
     def advance(self) -> None:
-        """Step the physics to the next camera trigger: apply due commands, drive the arm at 1 kHz,
-        let the referee watch every step."""
-        w = self.world
+        """Step the physics to the next camera trigger (`steps_per_frame` of `step`)."""
         for _ in range(self.steps_per_frame):
-            while self.pending and self.pending[0].t0 <= w.t + 1e-9:
-                traj = self.pending.pop(0)
-                try:
-                    self.driver.send(traj)
-                except SafetyViolation as exc:
-                    self.rejected.append(exc.reason)
-                    log.warning("t = %.3f s: the safety layer rejected a command: %s", w.t, exc.reason)
-            self.driver.control()
-            w.step()
-            was_hit = self.referee.hit_time is not None
-            contacts = w.ball_contacts() if w.data.ncon else []
-            pos = w.data.qpos[w.ball_qpos_adr : w.ball_qpos_adr + 3]
-            self.referee.observe(w.t, contacts, pos)
-            if not was_hit and self.referee.hit_time is not None:
-                self.ball_at_hit = pos.copy()
+            self.step()
+
+    def step(self) -> None:
+        """One physics step (1 ms): apply the commands now due, drive the arm, let the referee watch."""
+        w = self.world
+        while self.pending and self.pending[0][0] <= w.t + 1e-9:
+            _, traj = self.pending.pop(0)
+            try:
+                self.driver.send(traj)
+            except SafetyViolation as exc:
+                self.rejected.append(exc.reason)
+                log.warning("t = %.3f s: the safety layer rejected a command: %s", w.t, exc.reason)
+        self.driver.control()
+        w.step()
+        was_hit = self.referee.hit_time is not None
+        contacts = w.ball_contacts() if w.data.ncon else []
+        pos = w.data.qpos[w.ball_qpos_adr : w.ball_qpos_adr + 3]
+        self.referee.observe(w.t, contacts, pos)
+        if not was_hit and self.referee.hit_time is not None:
+            self.ball_at_hit = pos.copy()
 
     @property
     def done(self) -> bool:

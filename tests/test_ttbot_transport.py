@@ -82,6 +82,26 @@ def test_latest_keeps_only_the_newest(two_buses):
     assert latest.latest() is None
 
 
+def test_skipped_samples_of_a_keep_latest_subscriber_are_not_lost_messages(two_buses):
+    """The loss accounting holds a queue to every message of its key, not a keep-latest subscriber,
+    which skips older samples by design: 50 published, a queue takes 50, a keep-latest 1, none lost."""
+    from ttbot.transport import merge_summaries
+
+    a, b = two_buses
+    q, latest = b.queue("frames", Heartbeat), b.latest("frames", Heartbeat)
+    pub = a.publisher("frames")
+    connect(pub, q, latest)
+    pub.counts.published = 0  # the probes
+    for i in range(50):
+        pub.put(beat(i))
+    assert wait_for(lambda: q.counts.received == 50)
+    time.sleep(0.1)
+    assert latest.latest() is not None
+    row = merge_summaries([a.summary(), b.summary()])["test/camera/frames"]
+    assert row["published"] == 50 and row["received"] == 50 and row["latest_received"] == 1
+    assert (row["subscribers"], row["latest_subscribers"], row["lost"]) == (1, 1, 0)
+
+
 def test_malformed_payloads_are_counted_and_dropped(two_buses):
     """Garbage on a key is counted as malformed; the good messages still arrive."""
     a, b = two_buses

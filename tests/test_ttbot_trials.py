@@ -72,3 +72,27 @@ def test_ball_file_trials(tmp_path):
     result = run_trials(TrialsConfig(n=5, balls=str(p), camera_mode="projected"), progress=False)
     assert result.summary["n"] == 2
     np.testing.assert_allclose(result.records[0].ball.vel, balls[0].vel)
+
+
+def test_realtime_trials_run_at_wall_clock_pace_and_count_what_it_cost():
+    """`--realtime`: the world runs on the wall clock and never waits; the free-running nodes take up
+    each new trial from its TrialInfo (the second ball is tracked and planned for too); the summary
+    counts frames dropped, predictions superseded, late plans and the world's lag. Outcomes depend on
+    the machine's timing, so only their bookkeeping is checked."""
+    import time
+
+    t0 = time.perf_counter()
+    res = run_trials(TrialsConfig(n=2, seed=11, camera_mode="projected", realtime=True), progress=False)
+    wall = time.perf_counter() - t0
+    s, rt = res.summary, res.summary["realtime"]
+    assert sum(s["outcomes"].values()) == 2 and s["messages"]["lost"] == 0
+    sim_s = sum(r.realtime.steps for r in res.records) * 0.001
+    assert wall >= sim_s  # never faster than the wall clock (slower only when it falls behind)
+    assert rt["frames"] == sum(r.frames for r in res.records) > 0
+    assert 0 <= rt["frames_dropped"] < rt["frames"]
+    assert 0 <= rt["predictions_superseded"] <= rt["predictions"]
+    for r in res.records:
+        assert r.observations > 10 and r.commands > 0  # each trial's ball seen and swung at
+        assert r.realtime.predictions > 10
+    assert rt["world_lag_ms_p99"] is not None and rt["world_lag_ms_max"] >= rt["world_lag_ms_p50"] >= 0
+    json.dumps(s)

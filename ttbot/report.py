@@ -50,6 +50,21 @@ def print_table(s: dict[str, Any]) -> None:
         ("messages lost", str(s["messages"]["lost"])),
         ("trials per second", _fmt(s["trials_per_s"])),
     ]
+    if rt := s.get("realtime"):
+        rows += [
+            ("real time", rt["note"]),
+            ("  frames dropped", f"{rt['frames_dropped']} of {rt['frames']} (perception busy)"),
+            ("  predictions superseded", f"{rt['predictions_superseded']} of {rt['predictions']}"),
+            (
+                "  plans too late",
+                f"{rt['late_plans']} of {rt['commands']} (median {_fmt(rt['late_ms_p50'])} ms)",
+            ),
+            (
+                "  world lag p50 / p99 / max",
+                f"{_fmt(rt['world_lag_ms_p50'])} / {_fmt(rt['world_lag_ms_p99'])} / "
+                f"{_fmt(rt['world_lag_ms_max'])} ms ({_fmt(rt['steps_behind_share'], True)} of steps behind)",
+            ),
+        ]
     rows += [(f"  {k}", str(v)) for k, v in s["outcomes"].items()]
     width = max(len(r[0]) for r in rows)
     print("\n".join(f"{k:<{width}}  {v}" for k, v in rows))

@@ -184,7 +184,7 @@ class Latest(Generic[T]):
     def __init__(self, bus: Bus, name: str, cls: type[T]) -> None:
         self.key = bus.key(name)
         self.cls = cls
-        self.counts = bus.counts_for(self.key, subscriber=True)
+        self.counts = bus.counts_for(self.key, subscriber=True, keep_latest=True)
         self._sub = bus.session.declare_subscriber(self.key, zenoh.handlers.RingChannel(1))
 
     def get(self, timeout: float | None = None, poll_s: float = 0.0005) -> T | None:
@@ -223,12 +223,13 @@ class Bus:
         """The key expression of a logical name (`KEYS`) or a relative key under the prefix."""
         return f"{self.prefix}/{KEYS.get(name, name)}"
 
-    def counts_for(self, key: str, subscriber: bool) -> Counts:
-        """The counts of a new publisher (shared per key) or of a new subscriber (its own)."""
+    def counts_for(self, key: str, subscriber: bool, keep_latest: bool = False) -> Counts:
+        """The counts of a new publisher (shared per key) or of a new subscriber (its own); a keep-latest
+        subscriber (`Latest`) skips older samples on purpose and is not held to receive them all."""
         with self._lock:
             if not subscriber:
                 return self.counts.setdefault(key, Counts())
-            mine = Counts(subscribers=1)
+            mine = Counts(subscribers=0 if keep_latest else 1)
             self._subs.append((key, mine))
             return mine
 
@@ -242,27 +243,37 @@ class Bus:
         return Latest(self, name, cls)
 
     def summary(self) -> dict[str, dict[str, int]]:
-        """Per key: messages published, subscribers, received (all subscribers), malformed."""
+        """Per key: messages published, subscribers and what they received, malformed; keep-latest
+        subscribers and what they took apart ("latest_subscribers", "latest_received")."""
         with self._lock:
-            out = {
-                k: {"published": c.published, "subscribers": 0, "received": 0, "malformed": 0}
-                for k, c in self.counts.items()
-            }
+            out = {k: {**_ROW, "published": c.published} for k, c in self.counts.items()}
             for key, c in self._subs:
-                row = out.setdefault(key, {"published": 0, "subscribers": 0, "received": 0, "malformed": 0})
-                row["subscribers"] += 1
-                row["received"] += c.received
+                row = out.setdefault(key, dict(_ROW))
+                latest = "latest_" if c.subscribers == 0 else ""
+                row[latest + "subscribers"] += 1
+                row[latest + "received"] += c.received
                 row["malformed"] += c.malformed
             return dict(sorted(out.items()))
 
 
+_ROW = {
+    "published": 0,
+    "subscribers": 0,
+    "received": 0,
+    "latest_subscribers": 0,
+    "latest_received": 0,
+    "malformed": 0,
+}
+
+
 def merge_summaries(parts: Iterable[dict[str, dict[str, int]]]) -> dict[str, dict[str, int]]:
     """Add up the summaries of several buses (processes) and count the lost messages per key:
-    every subscriber should have received every message published on its key (heartbeats aside)."""
+    every subscriber should have received every message published on its key (heartbeats aside;
+    keep-latest subscribers take only the newest by design)."""
     total: dict[str, dict[str, int]] = {}
     for part in parts:
         for key, row in part.items():
-            acc = total.setdefault(key, {"published": 0, "subscribers": 0, "received": 0, "malformed": 0})
+            acc = total.setdefault(key, dict(_ROW))
             for k in acc:
                 acc[k] += row.get(k, 0)
     for key, row in total.items():

@@ -59,6 +59,7 @@ class TrialsConfig:
     actuation_latency_s: float = 0.005
     timeout_s: float = 60.0
     ball_spread: bool = False
+    realtime: bool = False
 
     def __post_init__(self) -> None:
         check(self.n >= 1, self, "n", "at least 1", self.n)
@@ -88,6 +89,7 @@ class TrialsConfig:
             target=self.target,
             latency_s=self.perception_latency_s + self.actuation_latency_s,
             timeout_s=self.timeout_s,
+            free=self.realtime,
         )
 
 
@@ -242,16 +244,16 @@ def run_chunk(
     session = open_session(config.zenoh_config or None, listen=[f"tcp/127.0.0.1:{port}"])
     try:
         bus = Bus(session, prefix=prefix)
-        latency = LatencyModel(
-            perception_s=config.perception_latency_s, actuation_s=config.actuation_latency_s
-        )
+        # real time: the nodes' own compute and transport are the perception latency; the arm's stays
+        perception_s = 0.0 if config.realtime else config.perception_latency_s
+        latency = LatencyModel(perception_s=perception_s, actuation_s=config.actuation_latency_s)
         world = TrialWorld(
             robots.load(config.robot),
             perception.rig.load_rig(config.rig or None),
             config.camera_mode,
             TrialConfig(latency=latency, ball_spread=config.ball_spread),
         )
-        sim = SimNode(bus, world, timeout_s=config.timeout_s)
+        sim = SimNode(bus, world, timeout_s=config.timeout_s, realtime=config.realtime)
         nodes = _Nodes(config, config.node_config(prefix), port)
         records: list[TrialRecord] = []
         t0 = time.perf_counter()
@@ -261,7 +263,11 @@ def run_chunk(
             for i in indices:
                 ball = balls[i]
                 target = tuple(ball.target) if ball.target is not None else config.target
-                records.append(sim.run_trial(i + 1, ball, trial_seed(config.seed, i), target, on_frame))
+                seed = trial_seed(config.seed, i)
+                if config.realtime:
+                    records.append(sim.run_trial_realtime(i + 1, ball, seed, target))
+                else:
+                    records.append(sim.run_trial(i + 1, ball, seed, target, on_frame))
                 nodes.check()
                 if progress is not None:
                     progress.put(1)
@@ -361,7 +367,31 @@ def summarize(
         "obs_to_command_ms_p99": stats.percentile(o2c, 99),
         "messages": {"per_key": messages, "lost": sum(v.get("lost", 0) for v in messages.values())},
         "safety_rejections": sum(r.rejected for r in records),
+        **({"realtime": realtime_summary(records)} if config.realtime else {}),
         "trials_per_s": len(records) / play_s if play_s > 0 else None,
         "seed": config.seed,
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(config).items()},
+    }
+
+
+def realtime_summary(records: list[TrialRecord]) -> dict[str, Any]:
+    """What running at wall-clock pace cost, over the trials (`RealtimeCounts`; times [ms])."""
+    rts = [r.realtime for r in records if r.realtime is not None]
+    lag = [v for rt in rts for v in rt.world_lag_ms]
+    late = [v for rt in rts for v in rt.late_ms]
+    frames, steps = sum(r.frames for r in records), sum(rt.steps for rt in rts)
+    preds = sum(rt.predictions for rt in rts)
+    return {
+        "note": "outcomes depend on this machine's timing: not reproducible ball by ball",
+        "frames": frames,
+        "frames_dropped": sum(rt.frames_dropped for rt in rts),
+        "predictions": preds,
+        "predictions_superseded": sum(rt.predictions_superseded for rt in rts),
+        "commands": sum(r.commands for r in records),
+        "late_plans": sum(rt.late_plans for rt in rts),
+        "late_ms_p50": stats.percentile(late, 50),
+        "world_lag_ms_p50": stats.percentile(lag, 50),
+        "world_lag_ms_p99": stats.percentile(lag, 99),
+        "world_lag_ms_max": max(lag) if lag else None,
+        "steps_behind_share": sum(rt.steps_behind for rt in rts) / steps if steps else None,
     }

@@ -41,6 +41,13 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
         help="draw each trial's ball from the identified ball's spread of lift and restitution "
         "(default: the mean ball)",
     )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="play at wall-clock pace: the world never waits for a node, the nodes run free (newest "
+        "frames, prediction and arm state); outcomes then depend on this machine's timing "
+        "(default: lockstep, deterministic)",
+    )
     p.add_argument("--video", default="", help="render the trials from a broadcast camera to this MP4 file")
     p.add_argument("--json", action="store_true", help="print the statistics as one JSON object, last line")
     p.set_defaults(func=_trials)
@@ -80,6 +87,7 @@ def _trials(args: argparse.Namespace) -> int:
         zenoh_config=args.zenoh_config,
         prefix=args.prefix,
         ball_spread=args.ball_spread,
+        realtime=args.realtime,
     )
     if args.video:  # the trials are played once, in this process, and filmed
         from ttbot.video import record_video

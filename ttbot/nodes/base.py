@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ttbot.errors import ConfigError, TransportError
-from ttbot.messages import Ack, Heartbeat
+from ttbot.messages import Ack, Heartbeat, TrialInfo
 from ttbot.transport import Bus, Latest, Queue
 
 log = logging.getLogger("ttbot.nodes")
@@ -70,6 +70,10 @@ class LockstepNode:
         self.ack_pub = bus.publisher(f"ack/{self.name}")
         self.trial = -1
         self.errors = 0
+        # free-running inputs (observations, predictions) carry no trial number: the newest TrialInfo
+        # says which ball is in play (a real rig without one stays in trial 0)
+        self.trial_info: TrialInfo | None = None
+        self._trial_infos: Latest[TrialInfo] | None = bus.latest("trial", TrialInfo) if config.free else None
 
     def upstream(self) -> Queue[Any] | Latest[Any]:
         raise NotImplementedError
@@ -91,7 +95,11 @@ class LockstepNode:
         return msg
 
     def handle(self, up: Any) -> None:
-        trial = getattr(up, "trial", 0)  # free-running inputs (observations, predictions) carry none
+        trial = getattr(up, "trial", None)
+        if trial is None:
+            if self._trial_infos is not None:
+                self.trial_info = self._trial_infos.latest() or self.trial_info
+            trial = self.trial_info.trial if self.trial_info is not None else 0
         if trial != self.trial:
             self.trial = trial
             self.new_trial(trial)

@@ -46,7 +46,7 @@ class PlannerNode(LockstepNode):
             self.acks = bus.queue("ack/predictor", Ack)
             self.predictions: Queue[BallPrediction] = bus.queue("prediction", BallPrediction)
             self.states: Queue[JointState] = bus.queue("state", JointState)
-        self.trials: Queue[TrialInfo] = bus.queue("trial", TrialInfo)
+        self.trials: Queue[TrialInfo] | None = None if config.free else bus.queue("trial", TrialInfo)
         self.cmd_pub = bus.publisher("command")
         self.plan_pub = bus.publisher("plan")
         self.target = config.target
@@ -64,7 +64,9 @@ class PlannerNode(LockstepNode):
         # trial plays the same whichever trials ran before it in this process
         self.planner = HitPlanner(self.spec, self.planner.config, region=self.planner.region)
         self.sent, self.state = None, None
-        if self.config.free:
+        if self.trials is None:  # free-running: the newest TrialInfo, if the simulator sends them
+            if self.trial_info is not None:
+                self.target = self.trial_info.target
             return
         while True:
             info = self.wait(self.trials, f"trial info of trial {trial}")
@@ -103,7 +105,7 @@ class PlannerNode(LockstepNode):
             PlanSummary(
                 t=up.t,
                 seq=up.seq,
-                trial=getattr(up, "trial", 0),
+                trial=self.trial,
                 status=d.reason[:200],
                 hit_t=d.hit_t,
                 hit_pos=_vec3(d.ball_pos),

@@ -27,9 +27,35 @@ from ttbot.messages import Ack, FrameSet, Heartbeat, PlanSummary, TrialInfo
 from ttbot.nodes.perception_node import encode_image
 from ttbot.transport import Bus, Queue
 
+REALTIME_SETTLE_S = 0.2  # real time: the pause before and after a trial's frames [s] (wall time)
 PREDICTION_LEAD_S = (
     0.10  # the prediction error "at hit" is that of the last prediction >= 100 ms before contact
 )
+
+
+@dataclass
+class RealtimeCounts:
+    """One real-time trial's costs of running at wall-clock pace.
+
+    Attributes:
+        frames_dropped: frames perception never processed (it takes the newest; it was busy) [-].
+        predictions: predictions the predictor published [-].
+        predictions_superseded: predictions the planner never planned on (a newer one came first) [-].
+        late_plans: commands that reached the world after the instant they were to start [-].
+        late_ms: how late each of those was [ms].
+        world_lag_ms: at each camera trigger, how far the world's clock was behind the wall clock [ms].
+        steps_behind: physics steps run more than one step behind the wall clock (catching up) [-].
+        steps: physics steps of the trial [-].
+    """
+
+    frames_dropped: int = 0
+    predictions: int = 0
+    predictions_superseded: int = 0
+    late_plans: int = 0
+    late_ms: list[float] = field(default_factory=list)
+    world_lag_ms: list[float] = field(default_factory=list)
+    steps_behind: int = 0
+    steps: int = 0
 
 
 @dataclass
@@ -56,6 +82,7 @@ class TrialRecord:
     )  # (time to hit [s], error [mm])
     plan_ms: list[float] = field(default_factory=list)
     obs_to_command_ms: list[float] = field(default_factory=list)
+    realtime: RealtimeCounts | None = None  # what running at wall-clock pace cost (`--realtime` only)
 
     @property
     def landing_error_m(self) -> float | None:
@@ -67,8 +94,8 @@ class TrialRecord:
 class SimNode:
     """Runs trials in lockstep with the perception, predictor and planner nodes."""
 
-    def __init__(self, bus: Bus, world: TrialWorld, timeout_s: float = 30.0) -> None:
-        self.bus, self.world, self.timeout_s = bus, world, timeout_s
+    def __init__(self, bus: Bus, world: TrialWorld, timeout_s: float = 30.0, realtime: bool = False) -> None:
+        self.bus, self.world, self.timeout_s, self.realtime = bus, world, timeout_s, realtime
         self.state_pub = bus.publisher("state")
         self.frames_pub = bus.publisher("frames")
         self.trial_pub = bus.publisher("trial")
@@ -82,6 +109,10 @@ class SimNode:
         self.pred_monitor: Queue[BallPrediction] = bus.queue("prediction", BallPrediction)
         self.pred_acks: Queue[Ack] = bus.queue("ack/predictor", Ack)
         self.plan_monitor: Queue[PlanSummary] = bus.queue("plan", PlanSummary)
+        # real time: perception's acks count the frames it processed (lockstep: every frame)
+        self.perception_acks: Queue[Ack] | None = bus.queue("ack/perception", Ack) if realtime else None
+        if realtime:  # which plan each command came from (its frame), by arrival order
+            self.plan_monitor.stamp_arrivals()
         self._pred_acks_expected = 0  # the predictor's acks the bystander queue has had, all trials
 
     def wait_ready(self, nodes: tuple[str, ...]) -> None:
@@ -123,13 +154,11 @@ class SimNode:
         w.reset(ball, seed)
         rec = TrialRecord(index=trial, ball=ball, target=target)
         self.trial_pub.put(TrialInfo(t=w.t, trial=trial, target=target, seed=seed % 2**32))
-        frame_t: dict[int, float] = {}
         command_frame: list[tuple[int, float]] = []  # (frame seq, arrival wall time)
         seen_events = 0
         while not w.done:
             self.state_pub.put(w.arm_state())
             fs, t_frame = self._frameset(trial)
-            frame_t[fs.seq] = t_frame
             self.frames_pub.put(fs)
             ack = self.acks.get(timeout=self.timeout_s)
             if ack is None:
@@ -158,8 +187,73 @@ class SimNode:
                 self.event_pub.put(e)
             seen_events = len(w.referee.events)
         self._settle(rec.frames)
-        self._finish(rec, w, frame_t, command_frame)
+        self._finish(rec, w, command_frame, self._lockstep_predictions(), self.plan_monitor.drain())
         return rec
+
+    def run_trial_realtime(
+        self, trial: int, ball: Ball, seed: int, target: tuple[float, float]
+    ) -> TrialRecord:
+        """Play one ball at wall-clock pace (`ttbot trials --realtime`): the world steps 1 ms of physics per
+        millisecond of wall time, sleeping when ahead and stepping on at once when behind (catching up,
+        counted); it triggers the cameras at their rate, applies each command the moment it arrives
+        (plus the arm's actuation latency) and never waits for a node. The nodes run free (`NodeConfig.
+        free`): what their compute costs is real, and outcomes depend on the machine's timing."""
+        w = self.world
+        w.reset(ball, seed)
+        rec = TrialRecord(index=trial, ball=ball, target=target, realtime=RealtimeCounts())
+        rt = rec.realtime
+        assert rt is not None and self.perception_acks is not None and self.commands.arrivals is not None
+        self.trial_pub.put(TrialInfo(t=w.t, trial=trial, target=target, seed=seed % 2**32))
+        time.sleep(REALTIME_SETTLE_S)  # the nodes take up the new trial before its first frame
+        command_frame: list[tuple[int, float]] = []
+        plans: list[tuple[float, PlanSummary]] = []  # (arrival, summary)
+        preds: list[BallPrediction] = []
+        seen_events, step_dt = 0, w.world.model.opt.timestep
+        origin = time.perf_counter() - w.t  # wall time at sim time 0
+        while not w.done:
+            if rt.steps % w.steps_per_frame == 0:
+                self.state_pub.put(w.arm_state())
+                fs, _ = self._frameset(trial)
+                self.frames_pub.put(fs)
+                rec.frames += 1
+                rt.world_lag_ms.append(max(0.0, 1000.0 * (time.perf_counter() - origin - w.t)))
+            arrived = [(self.commands.arrivals.get(), c) for c in self.commands.drain()]
+            plans += [(self._plan_arrival(), p) for p in self.plan_monitor.drain()]
+            preds += self.pred_monitor.drain()
+            for arrival, traj in arrived:
+                late_s = w.t - traj.t0
+                if late_s > 0:
+                    rt.late_plans += 1
+                    rt.late_ms.append(1000.0 * late_s)
+                cause = [p.seq for a, p in plans if a <= arrival and p.trial == trial]
+                if cause:
+                    command_frame.append((cause[-1], arrival))
+                w.command(traj, w.t, keep_clock=True)
+                rec.commands += 1
+            w.step()
+            rt.steps += 1
+            for e in w.referee.events[seen_events:]:
+                self.event_pub.put(e)
+            seen_events = len(w.referee.events)
+            ahead_s = w.t - (time.perf_counter() - origin)
+            if ahead_s > 0:
+                time.sleep(ahead_s)
+            elif -ahead_s > step_dt:
+                rt.steps_behind += 1
+        time.sleep(REALTIME_SETTLE_S)  # the last messages of the trial arrive
+        plans += [(self._plan_arrival(), p) for p in self.plan_monitor.drain()]
+        preds += self.pred_monitor.drain()
+        rt.frames_dropped = rec.frames - sum(1 for a in self.perception_acks.drain() if a.trial == trial)
+        rt.predictions = len(preds)
+        planned_on = sum(1 for a in self.acks.drain() if a.trial == trial)
+        rt.predictions_superseded = max(0, len(preds) - planned_on)
+        self.pred_acks.drain()
+        self._finish(rec, w, command_frame, preds, [p for _, p in plans])
+        return rec
+
+    def _plan_arrival(self) -> float:
+        assert self.plan_monitor.arrivals is not None
+        return self.plan_monitor.arrivals.get()
 
     def _settle(self, frames: int) -> None:
         """Wait until the bystander subscriptions have every message of the trial."""
@@ -170,12 +264,21 @@ class SimNode:
             time.sleep(0.001)
         self._pred_acks_expected += frames
 
+    def _lockstep_predictions(self) -> list[BallPrediction]:
+        """The trial's predictions: as many as the predictor's acks say it published."""
+        n_has = sum(1 for a in self.pred_acks.drain() if a.has_data)
+        preds = [self.pred_monitor.get(timeout=self.timeout_s) for _ in range(n_has)]
+        if any(p is None for p in preds):
+            raise TransportError("lockstep: a prediction did not reach the simulator's monitor")
+        return [p for p in preds if p is not None]
+
     def _finish(
         self,
         rec: TrialRecord,
         w: TrialWorld,
-        frame_t: dict[int, float],
         command_frame: list[tuple[int, float]],
+        preds: list[BallPrediction],
+        plans: list[PlanSummary],
     ) -> None:
         ref = w.referee
         rec.outcome = ref.outcome or "missed"
@@ -187,10 +290,6 @@ class SimNode:
             after = [e for e in ref.events if e.t > rec.hit_time and e.kind == "bounce_opponent"]
             if after and rec.outcome == "returned":
                 rec.landing = (after[0].pos[0], after[0].pos[1])
-        n_has = sum(1 for a in self.pred_acks.drain() if a.has_data)
-        preds = [self.pred_monitor.get(timeout=self.timeout_s) for _ in range(n_has)]
-        if any(p is None for p in preds):
-            raise TransportError("lockstep: a prediction did not reach the simulator's monitor")
         if rec.hit_time is not None and w.ball_at_hit is not None:
             best: tuple[float, float] | None = None
             for p in preds:
@@ -212,7 +311,7 @@ class SimNode:
         rec.obs_to_command_ms = [
             1000.0 * (arr - obs_arrival[seq]) for seq, arr in command_frame if seq in obs_arrival
         ]
-        plans = [p for p in self.plan_monitor.drain() if p.trial == rec.index]
+        plans = [p for p in plans if p.trial == rec.index]
         rec.plan_ms = [p.plan_ms for p in plans]
         if plans:
             rec.plan_status = plans[-1].status
