@@ -96,6 +96,8 @@ def json_object(text: str, where: str) -> dict[str, Any]:
         obj = json.loads(text, parse_constant=lambda c: float(c))
     except json.JSONDecodeError as exc:
         raise InputError(f"{where}: not valid JSON ({exc.msg} at column {exc.colno})") from exc
+    except RecursionError as exc:  # the decoder recurses once per level of [ or {
+        raise InputError(f"{where}: JSON nested too deeply to read") from exc
     if not isinstance(obj, dict):
         raise InputError(f"{where}: expected a JSON object, got {type(obj).__name__}")
     return obj

@@ -59,6 +59,14 @@ def test_bad_line_names_file_and_line(tmp_path, line, message):
     assert f"{p}:line 2" in str(info.value)
 
 
+def test_deeply_nested_json_is_an_input_error(tmp_path):
+    """A line nested deeper than the JSON decoder can recurse is a bad line, not a RecursionError."""
+    p = write(tmp_path, json.dumps(GOOD), '{"pos": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    with pytest.raises(InputError, match="nested too deeply") as info:
+        read_balls(p)
+    assert f"{p}:line 2" in str(info.value)
+
+
 def test_empty_file_is_an_error(tmp_path):
     """A file with no balls is an error, not an empty run."""
     with pytest.raises(InputError, match="no balls"):
