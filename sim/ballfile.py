@@ -2,9 +2,11 @@
 
 One ball per line, world frame, SI:
 `{"pos": [x, y, z], "vel": [vx, vy, vz], "spin": [wx, wy, wz]}` with an optional
-`"target": [x, y]`. Blank lines and lines starting with `#` are skipped. Every
-line is validated before anything runs: a bad line raises `InputError` naming
-the file and the line, and no ball of the file is returned.
+`"target": [x, y]` on the opponent's half (0 < x <= 1.37 m, |y| <= 0.7625 m).
+A ball flies no faster than `MAX_SPEED_MPS`. Blank lines and lines starting
+with `#` are skipped. Every line is validated before anything runs: a bad line
+raises `InputError` naming the file and the line, and no ball of the file is
+returned.
 """
 
 from __future__ import annotations
@@ -16,12 +18,13 @@ from typing import Any
 import numpy as np
 
 from prediction.recorded import json_lines, json_object, vector
-from prediction.table import BALL_RADIUS_M, FLOOR_Z_M
+from prediction.table import BALL_RADIUS_M, FLOOR_Z_M, HALF_LENGTH_M, HALF_WIDTH_M
 from sim.ball import Ball
 from ttbot.errors import InputError
 
 REQUIRED = {"pos": 3, "vel": 3, "spin": 3}
 OPTIONAL = {"target": 2}
+MAX_SPEED_MPS = 60.0  # [m/s]: twice the fastest recorded smashes (about 30 m/s)
 
 
 def parse_ball(text: str, where: str) -> Ball:
@@ -44,7 +47,15 @@ def ball_of(obj: dict[str, Any], where: str) -> Ball:
         raise InputError(
             f"{where}: ball centre z = {values['pos'][2]} m is below the floor (z = {FLOOR_Z_M} m)"
         )
+    speed = float(np.linalg.norm(values["vel"]))
+    if speed > MAX_SPEED_MPS:
+        raise InputError(f"{where}: speed {speed:.6g} m/s is above the {MAX_SPEED_MPS} m/s a ball can fly")
     target = values.get("target")
+    if target is not None and not (0 < target[0] <= HALF_LENGTH_M and abs(target[1]) <= HALF_WIDTH_M):
+        raise InputError(
+            f"{where}: target {target} m is off the opponent's half "
+            f"(0 < x <= {HALF_LENGTH_M} m, |y| <= {HALF_WIDTH_M} m)"
+        )
     return Ball(
         pos=np.array(values["pos"]),
         vel=np.array(values["vel"]),

@@ -49,6 +49,10 @@ def test_target_is_optional(tmp_path):
         ('{"pos": [1, 0, -2.0], "vel": [-5, 0, 1], "spin": [0, 0, 0]}', "below the floor"),
         ('{"pos": [1, 0, "a"], "vel": [-5, 0, 1], "spin": [0, 0, 0]}', "numbers"),
         ("[1, 2, 3]", "JSON object"),
+        ('{"pos": [1.5, 0, 0.3], "vel": [-5, 0, 1], "spin": [0, 0, 0], "target": [-0.9, 0]}', "off the opp"),
+        ('{"pos": [1.5, 0, 0.3], "vel": [-5, 0, 1], "spin": [0, 0, 0], "target": [0.9, 0.8]}', "off the opp"),
+        ('{"pos": [1.5, 0, 0.3], "vel": [-5, 0, 1], "spin": [0, 0, 0], "target": [1.4, 0]}', "off the opp"),
+        ('{"pos": [1.5, 0, 0.3], "vel": [-1e10, 0, 1], "spin": [0, 0, 0]}', "above the 60.0 m/s"),
     ],
 )
 def test_bad_line_names_file_and_line(tmp_path, line, message):
