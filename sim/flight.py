@@ -28,6 +28,8 @@ class Flight:
         first_bounce_t: time of the first table contact since release [s] (NaN if none), interpolated to the
             instant the ball's bottom reaches the surface.
         first_bounce_pos: ball centre at that instant [m] (NaN if none).
+        diverged: MuJoCo could not fly the ball and reset the simulation (`World.diverged`); the flight
+            stops at that step.
     """
 
     times: FloatArray
@@ -37,6 +39,7 @@ class Flight:
     events: tuple[TrialEvent, ...]
     first_bounce_t: float
     first_bounce_pos: FloatArray
+    diverged: bool
 
 
 @lru_cache(maxsize=8)
@@ -80,6 +83,8 @@ def fly(
     n_steps = round(duration_s / dt)
     for i in range(1, n_steps + 1):
         w.step()
+        if w.diverged:
+            break
         contacts = w.ball_contacts() if w.data.ncon else []
         if contacts or referee.events or not -5.0 < qpos[0] < 5.0 or qpos[2] > 5.9:
             referee.observe(w.t, contacts, qpos)
@@ -108,12 +113,16 @@ def fly(
         events=tuple(referee.events),
         first_bounce_t=bounce_t,
         first_bounce_pos=bounce_pos,
+        diverged=w.diverged,
     )
 
 
 def first_bounce_record(ball: Ball, config: WorldConfig | None = None, horizon_s: float = 3.0) -> dict:
     """The `sim fly` / `rollout` contract for one ball: first table bounce or a reason."""
     flight = fly(ball, config=config, duration_s=horizon_s, sample_dt_s=0.01, stop_at="first_bounce")
+    if flight.diverged:
+        why = "MuJoCo cannot fly this ball: its acceleration diverged (mjWARN_BADQACC) and it reset the world"
+        return {"bounce_t": None, "reason": why}
     if not np.isnan(flight.first_bounce_t):
         return {
             "bounce_t": round(flight.first_bounce_t, 6),

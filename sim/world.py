@@ -326,6 +326,7 @@ class World:
         self._quat = self.data.qpos[self._qpos + 3 : self._qpos + 7]
         self._vel6 = self.data.qvel[self._qvel : self._qvel + 6]
         self._xfrc = self.data.xfrc_applied[self.ball_body]
+        self._bad_qacc = self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC]
         self.aero = True
         self.exact_bounce = config.table_bounce == "model"
         self.last_table_bounce: tuple[float, FloatArray] | None = None
@@ -371,6 +372,14 @@ class World:
         self.last_table_bounce = None
         self.apply_air()
         mujoco.mj_forward(self.model, self.data)
+        self._bad_qacc.number = 0
+
+    @property
+    def diverged(self) -> bool:
+        """Whether MuJoCo reset the simulation since `set_ball`: an acceleration was not finite or above
+        1e10 (`mjWARN_BADQACC`, e.g. a ball launched at 1e5 m/s), and the simulation went on from
+        MuJoCo's initial state (the ball at rest at its default place), not from the ball's flight."""
+        return bool(self._bad_qacc.number)
 
     def ball_state(self) -> BallState:
         """The ball's state now; spin is rotated from MuJoCo's body frame into the world frame."""

@@ -306,3 +306,17 @@ def test_contact_bounce_is_still_available():
     assert abs(restitution - mean_restitution(DEFAULT)) <= 0.015
     with pytest.raises(ConfigError, match="table_bounce"):
         WorldConfig(table_bounce="exact")
+
+
+def test_a_ball_mujoco_cannot_fly_has_no_bounce():
+    """At 1e10 m/s MuJoCo's acceleration diverges and it resets the world: the flight says so and stops,
+    `sim fly`'s record has no bounce but a reason, and the next ball flies normally again."""
+    from sim.flight import first_bounce_record
+
+    wild = Ball(pos=[1.5, 0.0, 0.3], vel=[-1e10, 0.0, 1.0], spin=[0.0, 0.0, 0.0])
+    flight = fly(wild, stop_at="first_bounce")
+    assert flight.diverged and np.isnan(flight.first_bounce_t) and len(flight.times) == 1
+    record = first_bounce_record(wild)
+    assert record["bounce_t"] is None and "MuJoCo cannot fly" in record["reason"]
+    tame = fly(Ball(pos=[1.5, 0.0, 0.3], vel=[-7.0, 0.0, 1.0], spin=[0.0, 0.0, 0.0]), stop_at="first_bounce")
+    assert not tame.diverged and tame.first_bounce_pos[0] < 0
