@@ -115,8 +115,8 @@ class SyntheticCameras:
             )
             if self.rng.random() < cfg.distractor_prob:
                 self._distractors[cam.name] = random_distractor(cam, self.rng)
-        if cfg.noise_sigma > 0:
-            shape = (self.rig.cameras[0].height, self.rig.cameras[0].width, 3)
+        if cfg.noise_sigma > 0:  # one bank for all cameras, as large as the largest; each frame crops it
+            shape = (max(c.height for c in self.rig.cameras), max(c.width for c in self.rig.cameras), 3)
             self._noise = [
                 np.round(self.rng.normal(0, cfg.noise_sigma, size=shape)).astype(np.int16) for _ in range(4)
             ]

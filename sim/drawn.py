@@ -189,6 +189,7 @@ def draw_ball(
 
 
 def add_noise(img: Image, noise_bank: list[NDArray[np.int16]], rng: np.random.Generator) -> Image:
-    """`img` plus one of the precomputed zero-mean noise images (a new array)."""
-    noise = noise_bank[int(rng.integers(len(noise_bank)))]
+    """`img` plus (the top-left crop of) one of the precomputed zero-mean noise images (a new array)."""
+    h, w = img.shape[:2]
+    noise = noise_bank[int(rng.integers(len(noise_bank)))][:h, :w]
     return np.clip(img.astype(np.int16) + noise, 0, 255).astype(np.uint8)

@@ -1,5 +1,7 @@
 """Tests of `sim.cameras` (with `sim.drawn` and `sim.rendered`): the three synthetic camera fidelities."""
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
@@ -52,6 +54,22 @@ def test_drawn_ball_has_its_projected_radius_and_centre():
         # the ball is among the candidates (a drifting orange distractor may be too; the tracker sorts them)
         found = [d for d in det.detect(frames[cam.name]) if np.hypot(d.u - uv[0], d.v - uv[1]) < 0.3]
         assert found and found[0].radius_px == pytest.approx(cam.ball_radius_px(X, 0.02)[0], rel=0.2)
+
+
+def test_drawn_frames_take_each_cameras_own_size():
+    """A rig of a 640x480 and an 800x600 camera: each `drawn` frame has its camera's size, ball found."""
+    left, right = RIG.cameras
+    K = right.K.copy()
+    K[0, 2], K[1, 2] = 399.5, 299.5
+    rig = Rig(cameras=(left, dataclasses.replace(right, width=800, height=600, K=K)), pairs=RIG.pairs)
+    sc = SyntheticCameras(rig, "drawn", seed=1)
+    frames = sc.frames(0.0, X, np.zeros(3))
+    for cam in rig.cameras:
+        assert frames[cam.name].shape == (cam.height, cam.width, 3)
+        det = BallDetector(name=cam.name)
+        det.set_background(sc.backgrounds()[cam.name])
+        uv = cam.project(X)[0]
+        assert any(np.hypot(d.u - uv[0], d.v - uv[1]) < 0.3 for d in det.detect(frames[cam.name]))
 
 
 def test_rendered_view_matches_the_camera_model():
