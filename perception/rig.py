@@ -20,6 +20,11 @@ table's surface, x toward the opponent, z up). A calibration gives poses
 relative to the first camera of a pair; `ttbot calibrate` writes such a rig
 with the left camera at the world origin, to be registered to the table
 afterwards (or used as is for relative measurements).
+
+A rig that plays must see where the robot plays the ball: `load_rig` refuses
+a rig whose stereo pairs together see less than `MIN_ROBOT_HALF_SEEN` of the
+robot's half (`perception.placement.robot_half_grid`; seen: both cameras of a
+pair have the ball's centre in their frame).
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ from ttbot.config import read_mapping
 from ttbot.errors import ConfigError
 
 RIGS_DIR = Path(__file__).parent / "rigs"
+MIN_ROBOT_HALF_SEEN = 0.5  # [-]: below it most incoming balls cross the half unseen and are missed
 
 _HEADER = """\
 # ttbot camera rig: cameras in OpenCV conventions, world frame of the table
@@ -90,6 +96,13 @@ class Rig:
         """Camera names in rig order."""
         return tuple(c.name for c in self.cameras)
 
+    def stereo_coverage(self, points: object) -> float:
+        """Share of the world points [m] (N, 3) that both cameras of at least one pair have in their frame."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        seen = {c.name: c.in_view(c.project(p)) for c in self.cameras}
+        both = [seen[a] & seen[b] for a, b in self.pairs]
+        return float(np.logical_or.reduce(both).mean()) if both else 0.0
+
 
 def bundled_rig_path(name: str = "default") -> Path:
     """Path of a bundled rig file (`default`, `three_pairs`)."""
@@ -100,8 +113,13 @@ def bundled_rig_path(name: str = "default") -> Path:
     return path
 
 
-def load_rig(path: str | Path | None = None) -> Rig:
-    """Read a rig YAML file (the bundled default rig when `path` is None); errors name the file and camera."""
+def load_rig(path: str | Path | None = None, *, check_coverage: bool = True) -> Rig:
+    """Read a rig YAML file (the bundled default rig when `path` is None); errors name the file and camera.
+
+    With `check_coverage` (False: a rig not yet registered to the table, as `ttbot calibrate` writes it),
+    a rig without stereo pairs, or whose pairs see less than `MIN_ROBOT_HALF_SEEN` of the robot's half,
+    is a `ConfigError`.
+    """
     p = bundled_rig_path() if path is None else Path(path)
     data = read_mapping(p)
     known = {"cameras", "pairs", "trigger_hz", "exposure_s"}
@@ -138,14 +156,38 @@ def load_rig(path: str | Path | None = None) -> Rig:
     if not isinstance(pairs, list) or not all(isinstance(q, list) and len(q) == 2 for q in pairs):
         raise ConfigError(f"{p}: `pairs` must be a list of [first, second] camera names")
     try:
-        return Rig(
+        rig = Rig(
             cameras=tuple(cameras),
             pairs=tuple((a, b) for a, b in pairs),
-            trigger_hz=float(data.get("trigger_hz", 200.0)),
-            exposure_s=float(data.get("exposure_s", 0.001)),
+            trigger_hz=_number(data, "trigger_hz", 200.0),
+            exposure_s=_number(data, "exposure_s", 0.001),
         )
     except ConfigError as exc:
         raise ConfigError(f"{p}: {exc}") from exc
+    if check_coverage:
+        _check_coverage(rig, p)
+    return rig
+
+
+def _number(data: dict[str, Any], key: str, default: float) -> float:
+    value = data.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"`{key}` = {value!r}: must be a number")
+    return float(value)
+
+
+def _check_coverage(rig: Rig, path: Path) -> None:
+    from perception.placement import robot_half_grid  # placement builds rigs: it imports this module
+
+    if not rig.pairs:
+        raise ConfigError(f"{path}: no stereo pairs; list at least one [first, second] under `pairs`")
+    seen = rig.stereo_coverage(robot_half_grid())
+    if seen < MIN_ROBOT_HALF_SEEN:
+        raise ConfigError(
+            f"{path}: its stereo pairs see {100 * seen:.0f} % of the robot's half (x in [-1.37, 0] m, "
+            f"2-50 cm above the table), need >= {100 * MIN_ROBOT_HALF_SEEN:.0f} %; are its cameras "
+            "registered to the table's frame?"
+        )
 
 
 def rig_to_dict(rig: Rig) -> dict[str, Any]:

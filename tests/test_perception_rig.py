@@ -7,6 +7,8 @@ from perception.placement import coverage, default_rig, robot_half_grid, three_p
 from perception.rig import bundled_rig_path, load_rig, save_rig
 from ttbot.errors import ConfigError
 
+DEFAULT_TEXT = bundled_rig_path().read_bytes()
+
 
 def test_bundled_rigs_load_and_match_their_definitions():
     """The bundled YAML files are the rigs `perception.placement` defines (written by it)."""
@@ -45,6 +47,10 @@ def test_save_then_load_round_trips(tmp_path):
 
 
 CAM = "cameras:\n- {name: a, width: 640, height: 480, K: [[600,0,320],[0,600,240],[0,0,1]]}\n"
+UP = "cameras:\n" + "".join(  # two cameras 3 m above the table's centre looking at the ceiling
+    f"- {{name: {n}, width: 640, height: 480, K: [[600,0,320],[0,600,240],[0,0,1]], t: [0, 0, -3]}}\n"
+    for n in "ab"
+)
 
 
 @pytest.mark.parametrize(
@@ -60,12 +66,35 @@ CAM = "cameras:\n- {name: a, width: 640, height: 480, K: [[600,0,320],[0,600,240
             "cameras:\n- {name: a, width: 640, height: 480, K: [[600,0,320],[0,600,240],[0,0,1]]}\nfps: 3\n",
             "fps",
         ),
+        (CAM + "trigger_hz: fast\n", "trigger_hz"),
+        (UP, "no stereo pairs"),
+        (UP + "pairs: [[a, b]]\n", "see 0 % of the robot's half"),
     ],
 )
 def test_bad_rig_files_name_the_file_and_the_problem(tmp_path, text, what):
-    """Empty camera lists, unknown pair cameras, missing fields and unknown keys raise ConfigError."""
+    """Empty camera lists, unknown pair cameras, missing fields, unknown keys, a rate that is no number,
+    no stereo pair and pairs that do not see the robot's half raise ConfigError."""
     path = tmp_path / "bad.yaml"
     path.write_text(text)
     with pytest.raises(ConfigError, match=what) as exc:
         load_rig(path)
     assert "bad.yaml" in str(exc.value)
+
+
+def test_a_rig_file_that_is_not_utf8_is_a_config_error(tmp_path):
+    """A rig file of other bytes than UTF-8 text raises ConfigError naming it."""
+    path = tmp_path / "latin1.yaml"
+    path.write_bytes("# caméra gauche\n".encode("latin-1") + DEFAULT_TEXT)
+    with pytest.raises(ConfigError, match="not a UTF-8 text file") as exc:
+        load_rig(path)
+    assert "latin1.yaml" in str(exc.value)
+
+
+def test_an_unregistered_rig_loads_without_the_coverage_check(tmp_path):
+    """A rig whose pairs see none of the robot's half (as `ttbot calibrate` writes it) loads with
+    check_coverage=False; the bundled rigs' pairs see all of the half."""
+    path = tmp_path / "up.yaml"
+    path.write_text(UP + "pairs: [[a, b]]\n")
+    assert load_rig(path, check_coverage=False).stereo_coverage(robot_half_grid()) == 0.0
+    for name in ("default", "three_pairs"):
+        assert load_rig(bundled_rig_path(name)).stereo_coverage(robot_half_grid()) == 1.0

@@ -28,7 +28,7 @@ def test_calibrate_writes_a_rig_and_prints_rms(tmp_path, capsys):
     )
     text = capsys.readouterr().out
     assert rc == 0 and "left: RMS" in text and "right: RMS" in text and "stereo pair: RMS" in text
-    rig = load_rig(out)
+    rig = load_rig(out, check_coverage=False)  # not yet registered to the table
     assert abs(np.linalg.norm(rig.camera("right").centre) - 0.2) < 0.002
 
 

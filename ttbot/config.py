@@ -51,6 +51,8 @@ def read_mapping(path: str | Path) -> dict[str, Any]:
         text = p.read_text()
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read config file ({exc.strerror})") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not a UTF-8 text file") from exc
     try:
         if p.suffix == ".toml":
             data = tomllib.loads(text)

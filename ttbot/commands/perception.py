@@ -125,9 +125,7 @@ def _bench(args: argparse.Namespace) -> int:
     from sim.cameras import SyntheticCameras
 
     cv2.setNumThreads(1)
-    rig = _rig(args.rig)
-    if not rig.pairs:
-        raise InputError("bench perception: the rig has no stereo pair")
+    rig = _rig(args.rig)  # it has a stereo pair: load_rig checks
     a, b = rig.pairs[0]
     cams = SyntheticCameras(rig, "drawn", seed=0)
     # a ball crossing the robot's half, 8 m/s, drawn in advance: only the perception is timed
