@@ -21,6 +21,8 @@ state dict. Defaults from the paper's Table 3: 50 hidden units, 3 layers, sequen
 
 from __future__ import annotations
 
+import pickle
+import textwrap
 from dataclasses import dataclass
 from typing import cast
 
@@ -30,6 +32,7 @@ from numpy.typing import NDArray
 from torch import nn
 
 from ttbot.config import check_range
+from ttbot.errors import ConfigError
 
 FloatArray = NDArray[np.float64]
 
@@ -176,8 +179,25 @@ def save(model: DualLSTM, path: str) -> None:
 
 
 def load(path: str, config: LSTMConfig | None = None) -> DualLSTM:
-    """Load a `DualLSTM` saved by `save`."""
+    """Load a `DualLSTM` saved by `save`.
+
+    Raises:
+        ConfigError: naming `path`: an empty file, not a file of tensors torch can read (random bytes),
+            no state dict (a bare tensor), or the state dict of another network or shape.
+    """
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except EOFError as exc:
+        raise ConfigError(f"{path}: the weights file is empty or cut short") from exc
+    except (pickle.UnpicklingError, RuntimeError) as exc:
+        raise ConfigError(f"{path}: not a weights file torch can read ({type(exc).__name__})") from exc
+    if not isinstance(state, dict):
+        raise ConfigError(f"{path}: holds a {type(state).__name__}, not a state dict of named tensors")
     model = DualLSTM(config)
-    model.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as exc:  # torch lists every missing, unexpected or misshapen tensor, a line each
+        why = textwrap.shorten(str(exc), 200, placeholder=" ...")
+        raise ConfigError(f"{path}: not a dual-LSTM state dict of this shape: {why}") from exc
     model.eval()
     return model

@@ -80,8 +80,8 @@ def load_networks(path: str | Path = "", config: lstm.LSTMConfig | None = None) 
         raise ConfigError(f"{p}: no such weights file (train one with `ttbot train --out FILE`)")
     try:
         model = lstm.load(str(p), config)
-    except (RuntimeError, OSError, ValueError) as exc:
-        raise ConfigError(f"{p}: not a dual-LSTM state dict of this shape: {exc}") from exc
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read weights file ({exc.strerror})") from exc
     digest = hashlib.sha256(p.read_bytes()).hexdigest()[:12]
     return model, f"dual-lstm-{digest}"
 

@@ -127,6 +127,30 @@ def test_config_validates():
         load_networks("/nonexistent/weights.pt")
 
 
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (lambda: np.random.default_rng(0).bytes(1000), "not a weights file torch can read"),
+        (lambda: b"", "empty"),
+        (lambda: torch.zeros(3), "holds a Tensor, not a state dict"),
+        (lambda: {"flight.head.weight": torch.zeros(3)}, "not a dual-LSTM state dict of this shape"),
+    ],
+    ids=["random bytes", "empty", "bare tensor", "other state dict"],
+)
+def test_bad_weights_files_are_one_line_config_errors(tmp_path, content, message):
+    """A weights file of random bytes, an empty one, a bare tensor or another network's state dict
+    raises ConfigError naming the file in one line."""
+    path = tmp_path / "w.pt"
+    data = content()
+    if isinstance(data, bytes):
+        path.write_bytes(data)
+    else:
+        torch.save(data, path)
+    with pytest.raises(ConfigError, match=message) as exc:
+        load_networks(path)
+    assert str(exc.value).startswith(str(path)) and "\n" not in str(exc.value)
+
+
 def test_track_interpolation_matches_a_dense_rollout(flights):
     """20 ms samples, Hermite-interpolated, match a 1 ms rollout to 0.05 mm, the bounce included."""
     pred = Predictor(PredictorConfig(mode="physics"))
