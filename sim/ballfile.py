@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from prediction.recorded import json_lines, json_object, vector
-from prediction.table import BALL_RADIUS_M, FLOOR_Z_M, HALF_LENGTH_M, HALF_WIDTH_M
+from prediction.table import BALL_RADIUS_M, FLOOR_Z_M, HALF_LENGTH_M, HALF_WIDTH_M, on_table
 from sim.ball import Ball
 from ttbot.errors import InputError
 
@@ -51,7 +51,7 @@ def ball_of(obj: dict[str, Any], where: str) -> Ball:
     if speed > MAX_SPEED_MPS:
         raise InputError(f"{where}: speed {speed:.6g} m/s is above the {MAX_SPEED_MPS} m/s a ball can fly")
     target = values.get("target")
-    if target is not None and not (0 < target[0] <= HALF_LENGTH_M and abs(target[1]) <= HALF_WIDTH_M):
+    if target is not None and not (target[0] > 0 and on_table(*target)):
         raise InputError(
             f"{where}: target {target} m is off the opponent's half "
             f"(0 < x <= {HALF_LENGTH_M} m, |y| <= {HALF_WIDTH_M} m)"

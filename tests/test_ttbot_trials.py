@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from sim.launcher import launch
+from ttbot.errors import ConfigError
 from ttbot.trials import TrialsConfig, run_trials
 
 
@@ -72,3 +73,10 @@ def test_ball_file_trials(tmp_path):
     result = run_trials(TrialsConfig(n=5, balls=str(p), camera_mode="projected"), progress=False)
     assert result.summary["n"] == 2
     np.testing.assert_allclose(result.records[0].ball.vel, balls[0].vel)
+
+
+@pytest.mark.parametrize("target", [(float("inf"), 0.0), (float("nan"), 0.0), (-0.5, 0.0), (0.9, 1.0)])
+def test_a_target_off_the_opponents_half_is_refused(target):
+    """The landing target must be a finite point on the opponent's half (an infinite one hung 60 s)."""
+    with pytest.raises(ConfigError, match="target.*opponent's half"):
+        TrialsConfig(target=target)

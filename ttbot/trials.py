@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from prediction.table import HALF_LENGTH_M, HALF_WIDTH_M, on_table
 from sim import stats
 from sim.ball import Ball
 from sim.ballfile import read_balls
@@ -77,7 +78,9 @@ class TrialsConfig:
             "physics, lstm or hybrid",
             self.predictor,
         )
-        check(self.target[0] > 0, self, "target", "a point on the opponent's half (x > 0)", self.target)
+        x, y = self.target
+        half = f"a point on the opponent's half (0 < x <= {HALF_LENGTH_M}, |y| <= {HALF_WIDTH_M}) [m]"
+        check(x > 0 and on_table(x, y), self, "target", half, self.target)
 
     def node_config(self, prefix: str) -> NodeConfig:
         return NodeConfig(
