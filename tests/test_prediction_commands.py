@@ -8,6 +8,7 @@ import torch
 
 from prediction import lstm
 from ttbot.cli import main
+from ttbot.commands.prediction import MAX_HORIZON_S
 
 
 def test_rollout_prints_one_json_line_per_ball(tmp_path, capsys):
@@ -77,6 +78,17 @@ def test_bench_predict_prints_latency_percentiles(capsys):
     for mode in ("physics", "lstm", "hybrid"):
         assert mode in out
     assert out.count("p99") == 3
+
+
+def test_rollout_horizon_is_bounded(tmp_path, capsys):
+    """A horizon past MAX_HORIZON_S (1e300 s ran out of memory or hung) exits 2 naming the bound."""
+    f = tmp_path / "balls.jsonl"
+    f.write_text('{"pos": [1.5, 0.0, 0.3], "vel": [-7.0, 0.0, 1.0], "spin": [0, 0, 0]}\n')
+    for horizon in ("1e300", "inf", "nan", "0"):
+        assert main(["rollout", "--balls", str(f), "--horizon", horizon]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"(0, {MAX_HORIZON_S:g}] s" in err
+    assert main(["rollout", "--balls", str(f), "--horizon", str(MAX_HORIZON_S)]) == 0
 
 
 def test_bad_counts_exit_2(capsys):

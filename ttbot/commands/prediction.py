@@ -22,13 +22,19 @@ TRAIN_SEED_BASE, VAL_SEED_BASE, EVAL_SEED_BASE = 100_000, 200_000, 900_000
 PRIORS = ("none", "finetune", "mixed")
 REAL_LR, REAL_INPUT_NOISE = 3e-4, 0.3  # training on real tracks: a small data set
 DEFAULT_PRIOR = "none"  # real tracks only won on the validation tracks (the card of the shipped weights)
+MAX_HORIZON_S = 10.0  # rollout's longest flight [s]; a ball thrown up from the table at 20 m/s lands in 2.5 s
 
 
 def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
     """Add this family's commands to `sub` and its benchmarks to `bench`."""
     p = sub.add_parser("rollout", help="the physics model's first table bounce for each ball of a ball file")
     p.add_argument("--balls", required=True, help="ball file (JSON Lines, DESIGN.md 'Ball files')")
-    p.add_argument("--horizon", type=float, default=3.0, help="longest flight [s] (default 3)")
+    p.add_argument(
+        "--horizon",
+        type=float,
+        default=3.0,
+        help=f"longest flight [s] (default 3, at most {MAX_HORIZON_S:g})",
+    )
     p.add_argument("--json", action="store_true", help="one JSON object per input line")
     p.set_defaults(func=_rollout)
 
@@ -139,8 +145,8 @@ def _rollout(args: argparse.Namespace) -> int:
     from sim.ballfile import read_balls
     from ttbot.errors import InputError
 
-    if not (math.isfinite(args.horizon) and args.horizon > 0):
-        raise InputError(f"--horizon must be a positive number of seconds, got {args.horizon}")
+    if not 0 < args.horizon <= MAX_HORIZON_S:
+        raise InputError(f"--horizon {args.horizon}: must be in (0, {MAX_HORIZON_S:g}] s")
     balls = read_balls(args.balls)
     if not balls:
         return 0
