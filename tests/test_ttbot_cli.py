@@ -117,3 +117,16 @@ def test_ball_model_option_flies_that_ball(tmp_path):
     p = ttbot("rollout", "--balls", str(balls), "--json", "--ball-model", str(bad))
     assert p.returncode == 2 and "bad.toml" in p.stderr and "drag_coefficient" in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_report_onto_a_file_is_refused_before_the_trials(tmp_path, capsys):
+    """`trials --report` onto an existing file, or under one, exits 2 in one line before any trial runs
+    (it failed with a traceback after all the trials, and printed no JSON); the file is left as it was."""
+    f = tmp_path / "summary.txt"
+    f.write_text("mine")
+    for report in (f, f / "sub"):
+        assert main(["trials", "--n", "1", "--camera-mode", "projected", "--report", str(report)]) == 2
+        captured = capsys.readouterr()
+        assert captured.err.count("\n") == 1 and f"--report {report}: {f} is a file" in captured.err
+        assert captured.out == ""
+    assert f.read_text() == "mine"

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+from pathlib import Path
+
+from ttbot.errors import InputError
 
 
 def _xy(text: str) -> tuple[float, float]:
@@ -62,9 +66,21 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
     r.set_defaults(func=_run_node)
 
 
+def _check_report_folder(folder: str) -> None:
+    """Refuse a `--report` path where the report's folder cannot be made, before any trial runs."""
+    path = Path(folder)
+    existing = next(p for p in (path, *path.parents) if p.exists())
+    if not existing.is_dir():
+        raise InputError(f"--report {folder}: {existing} is a file; name a folder (made if missing)")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise InputError(f"--report {folder}: cannot write in {existing}")
+
+
 def _trials(args: argparse.Namespace) -> int:
     from ttbot.trials import TrialsConfig, run_trials
 
+    if args.report:
+        _check_report_folder(args.report)
     config = TrialsConfig(
         n=args.n,
         seed=args.seed,
