@@ -18,6 +18,7 @@ image pair up when their names agree after the prefix (`left03.png` with
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -138,8 +139,8 @@ def calibrate_pair(
     """
     if len(left) != len(right):
         raise InputError(f"calibration: {len(left)} left images but {len(right)} right images")
-    if not square_m > 0:
-        raise InputError(f"--square {square_m}: the square size must be > 0 [m]")
+    if not (math.isfinite(square_m) and square_m > 0):
+        raise InputError(f"--square {square_m}: the square size must be a finite number > 0 [m]")
     names = list(names) if names is not None else [(f"left[{i}]", f"right[{i}]") for i in range(len(left))]
     obj = board_points(cols, rows, square_m)
     objs: list[NDArray[np.float32]] = []

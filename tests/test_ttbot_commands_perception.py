@@ -41,6 +41,29 @@ def test_calibrate_bad_input_is_a_one_line_error(tmp_path, capsys):
     assert rc == 2 and err.startswith("ttbot: error:") and "left" in err and err.count("\n") == 1
 
 
+def test_calibrate_checks_square_and_out_before_it_calibrates(tmp_path, capsys):
+    """An infinite --square, an --out in a missing folder or not a .yaml exits 2 in one line naming the
+    option; the --out checks come before any image is read (the image folder here is empty)."""
+    blank = np.zeros((48, 64, 3), np.uint8)
+    images = tmp_path / "images"
+    images.mkdir()
+    for name in ("left01.png", "right01.png"):
+        cv2.imwrite(str(images / name), blank)
+    base = ["calibrate", "--board", "7x5"]
+    cases = [
+        (["--images", str(images), "--square", "inf", "--out", str(tmp_path / "rig.yaml")], "--square inf"),
+        (["--images", str(tmp_path / "empty"), "--square", "0.04", "--out", str(tmp_path / "no/rig.yaml")],
+         "there is no folder"),
+        (["--images", str(tmp_path / "empty"), "--square", "0.04", "--out", str(tmp_path / "rig.txt")],
+         ".yaml or .yml"),
+    ]  # fmt: skip
+    for args, what in cases:
+        assert main(base + args) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("ttbot: error:") and what in err and err.count("\n") == 1
+    assert not (tmp_path / "rig.yaml").exists()
+
+
 def test_eval_perception_prints_one_json_object(capsys):
     """`ttbot eval-perception --mode projected --json` flies launcher balls and prints every figure."""
     import json

@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import json
 import time
+from pathlib import Path
 from typing import Any
 
 from ttbot.errors import InputError
@@ -62,10 +63,20 @@ def _rig(path: str | None) -> Any:
     return load_rig(path)
 
 
+def _check_rig_out(path: str) -> None:
+    """`--out` names a rig file that can be written: .yaml or .yml, in an existing folder."""
+    out = Path(path)
+    if out.suffix not in (".yaml", ".yml"):
+        raise InputError(f"--out {path}: a rig file ends in .yaml or .yml")
+    if not out.parent.is_dir():
+        raise InputError(f"--out {path}: there is no folder {out.parent}")
+
+
 def _calibrate(args: argparse.Namespace) -> int:
     from perception.calibration import calibrate_folder, parse_board
     from perception.rig import Rig, save_rig
 
+    _check_rig_out(args.out)
     cols, rows = parse_board(args.board)
     res = calibrate_folder(args.images, cols, rows, args.square)
     rig = Rig(cameras=res.rig.cameras, pairs=res.rig.pairs, trigger_hz=args.trigger_hz)
