@@ -7,6 +7,13 @@ calibration", IEEE TPAMI 22(11), 2000). Per pair: the second camera's pose
 relative to the first with the intrinsics held fixed (`cv2.stereoCalibrate`,
 `CALIB_FIX_INTRINSIC`). Each step reports its RMS reprojection error [px].
 
+A low RMS error does not make a calibration right: views that all hold the
+board at one orientation (the same view again, or the board only moved) are
+Zhang's degenerate configuration, where a board parallel to an earlier one
+adds no constraint on the intrinsics, and the focal length and the baseline
+come out anywhere at a fine RMS error. The result carries the spread of the
+board's orientations (`tilt_spread_deg`) and a warning below `MIN_TILT_SPREAD_DEG`.
+
 The board is given by its number of inner corners, COLS x ROWS (OpenCV's
 `patternSize`: a board of 10 x 7 squares has 9 x 6 inner corners), and its
 square size [m]. The rig written has the first camera at the world origin.
@@ -33,6 +40,9 @@ from ttbot.errors import InputError
 
 FloatArray = NDArray[np.float64]
 MIN_VIEWS = 3
+# [deg]: the board's normals must spread at least this far over the views. On noise-free synthetic views
+# the focal length comes out 7 % wrong at a spread of 3.6 deg and 1.5 % at 11 deg (0.6 % at 20 deg).
+MIN_TILT_SPREAD_DEG = 10.0
 _IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 
@@ -45,12 +55,26 @@ class CalibrationResult:
         rms_px: RMS reprojection error [px] per camera and for the pair ("stereo").
         views: the image pairs used, by file name.
         skipped: file names not used and why.
+        tilt_spread_deg: the largest angle between the board's normals in two views [deg]
+            (`tilt_spread_deg`).
     """
 
     rig: Rig
     rms_px: dict[str, float]
     views: tuple[tuple[str, str], ...]
     skipped: tuple[str, ...]
+    tilt_spread_deg: float
+
+    @property
+    def warning(self) -> str:
+        """Why the views do not constrain the calibration, or '' when their tilts spread enough."""
+        if self.tilt_spread_deg >= MIN_TILT_SPREAD_DEG:
+            return ""
+        return (
+            f"the board's orientation varies by {self.tilt_spread_deg:.1f} deg over the {len(self.views)} "
+            f"views (< {MIN_TILT_SPREAD_DEG:g} deg): they do not constrain the focal length and the "
+            "baseline, whatever the RMS error; tilt the board in different directions"
+        )
 
     @property
     def baseline_m(self) -> float:
@@ -73,6 +97,18 @@ def find_corners(image: NDArray[np.uint8], cols: int, rows: int) -> NDArray[np.f
         return None
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
     return np.asarray(cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), criteria), np.float32)
+
+
+def tilt_spread_deg(rvecs: Sequence[object]) -> float:
+    """The largest angle [deg] between the board's normals in two views, from the views' board-to-camera
+    rotations (Rodrigues vectors, as `cv2.calibrateCamera` returns them).
+
+    Z. Zhang (2000), section "Degenerate configurations": a board parallel to its pose in another view
+    gives that view's homography no new constraint on the intrinsics; a spread of zero is one view.
+    """
+    normals = np.array([cv2.Rodrigues(np.asarray(r, np.float64))[0][:, 2] for r in rvecs])
+    cosines = np.clip(normals @ normals.T, -1.0, 1.0)
+    return float(np.degrees(np.arccos(cosines.min())))
 
 
 def parse_board(text: str) -> tuple[int, int]:
@@ -175,7 +211,7 @@ def calibrate_pair(
     assert size is not None
     # k3 stays 0: with a few views it trades off against k1, k2 and drifts (k1 k2 p1 p2 suit most lenses)
     flags = cv2.CALIB_FIX_K3
-    rms_l, K_l, d_l, _, _ = cv2.calibrateCamera(objs, pts_l, size, None, None, flags=flags)
+    rms_l, K_l, d_l, rvecs, _ = cv2.calibrateCamera(objs, pts_l, size, None, None, flags=flags)
     rms_r, K_r, d_r, _, _ = cv2.calibrateCamera(objs, pts_r, size, None, None, flags=flags)
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-6)
     rms_s, K_l, d_l, K_r, d_r, R, T, _, _ = cv2.stereoCalibrate(
@@ -196,7 +232,8 @@ def calibrate_pair(
     )
     rig = Rig(cameras=cams, pairs=(("left", "right"),), trigger_hz=trigger_hz)
     rms = {"left": float(rms_l), "right": float(rms_r), "stereo": float(rms_s)}
-    return CalibrationResult(rig, rms, tuple(used), tuple(skipped))
+    # the left camera's view of the boards: the right one sees the same boards, turned by the fixed R
+    return CalibrationResult(rig, rms, tuple(used), tuple(skipped), tilt_spread_deg(rvecs))
 
 
 def _f64(a: object) -> FloatArray:

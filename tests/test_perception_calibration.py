@@ -6,6 +6,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from perception.calibration import (
+    MIN_TILT_SPREAD_DEG,
     board_points,
     calibrate_folder,
     calibrate_pair,
@@ -73,6 +74,17 @@ def test_calibration_recovers_focal_length_principal_point_and_baseline():
     assert abs(res.baseline_m - BASELINE) < 0.001
     assert all(0 < v < 0.5 for v in res.rms_px.values())
     assert len(res.views) >= 10
+    assert res.tilt_spread_deg > MIN_TILT_SPREAD_DEG and res.warning == ""
+
+
+def test_twelve_copies_of_one_view_warn_that_they_do_not_constrain_the_calibration():
+    """One view twelve times fits at a few hundredths of a pixel yet fixes no focal length or baseline
+    (Zhang's degenerate configuration): the board's tilts spread over 0 deg, and the result warns."""
+    ls, rs = _views(1, seed=0)
+    res = calibrate_pair(ls * 12, rs * 12, COLS, ROWS, SQUARE)
+    assert res.rms_px["stereo"] < 0.1
+    assert res.tilt_spread_deg < 0.1
+    assert "do not constrain the focal length and the baseline" in res.warning
 
 
 def test_folder_calibration_reports_images_without_a_board(tmp_path):

@@ -26,10 +26,30 @@ def test_calibrate_writes_a_rig_and_prints_rms(tmp_path, capsys):
     rc = main(
         ["calibrate", "--images", str(tmp_path), "--board", "7x5", "--square", "0.04", "--out", str(out)]
     )
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
     assert rc == 0 and "left: RMS" in text and "right: RMS" in text and "stereo pair: RMS" in text
+    assert "warning" not in captured.err
     rig = load_rig(out, check_coverage=False)  # not yet registered to the table
     assert abs(np.linalg.norm(rig.camera("right").centre) - 0.2) < 0.002
+
+
+def test_calibrate_warns_in_one_line_when_the_views_are_one_view(tmp_path, capsys):
+    """Four copies of one board view calibrate, with one warning line on stderr, also in the rig file."""
+    K = np.array([[700.0, 0, 320], [0, 700, 240], [0, 0, 1]])
+    Rb = Rotation.from_euler("xyz", (10, -15, 5), degrees=True).as_matrix()
+    tb = np.array([-0.05, -0.05, 1.1])
+    for i in range(4):
+        for name, t in (("left", np.zeros(3)), ("right", np.array([-0.2, 0.0, 0.0]))):
+            cam = Camera(name=name, width=640, height=480, K=K, t=t)
+            cv2.imwrite(str(tmp_path / f"{name}{i:02d}.png"), board_view(cam, Rb, tb, 7, 5, 0.04))
+    out = tmp_path / "rig.yaml"
+    args = ["calibrate", "--images", str(tmp_path), "--board", "7x5", "--square", "0.04", "--out", str(out)]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("ttbot: warning: the board's orientation varies by 0.0 deg")
+    assert err.count("\n") == 1
+    assert "# Warning: the board's orientation" in out.read_text()
 
 
 def test_calibrate_bad_input_is_a_one_line_error(tmp_path, capsys):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -87,7 +88,7 @@ def _calibrate(args: argparse.Namespace) -> int:
             f"cx {c.K[0, 2]:.2f} cy {c.K[1, 2]:.2f} [px]"
         )
     print(f"stereo pair: RMS {res.rms_px['stereo']:.3f} px  baseline {1000 * res.baseline_m:.2f} mm")
-    print(f"views used: {len(res.views)}")
+    print(f"views used: {len(res.views)}, board tilts spread over {res.tilt_spread_deg:.1f} deg")
     for s in res.skipped:
         print(f"skipped {s}")
     comment = (
@@ -95,6 +96,9 @@ def _calibrate(args: argparse.Namespace) -> int:
         f"RMS reprojection error: left {res.rms_px['left']:.3f} px, right {res.rms_px['right']:.3f} px, "
         f"stereo {res.rms_px['stereo']:.3f} px. The left camera is the world origin."
     )
+    if res.warning:
+        print(f"ttbot: warning: {res.warning}", file=sys.stderr)
+        comment += f"\nWarning: {res.warning}"
     save_rig(rig, args.out, comment)
     print(f"wrote {args.out}")
     return 0
