@@ -130,3 +130,19 @@ def test_report_onto_a_file_is_refused_before_the_trials(tmp_path, capsys):
         assert captured.err.count("\n") == 1 and f"--report {report}: {f} is a file" in captured.err
         assert captured.out == ""
     assert f.read_text() == "mine"
+
+
+def test_the_readme_ball_file_example_plays(tmp_path, capsys):
+    """The README's example ball bounces on the robot's half (x < 0), and a trial with it counts."""
+    from ttbot.trials import TrialsConfig, run_trials
+
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    section = text.split("### Ball files", 1)[1]
+    line = section.split("```", 2)[1].strip()
+    f = tmp_path / "readme.jsonl"
+    f.write_text(line + "\n")
+    assert main(["sim", "fly", "--balls", str(f), "--json"]) == 0
+    x, y, _ = json.loads(capsys.readouterr().out)["bounce_pos"]
+    assert -1.37 < x < 0 and abs(y) < 0.7625
+    result = run_trials(TrialsConfig(n=1, balls=str(f), camera_mode="projected"), progress=False)
+    assert result.summary["counted"] == 1
