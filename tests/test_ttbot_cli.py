@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ttbot import __version__
@@ -146,3 +147,61 @@ def test_the_readme_ball_file_example_plays(tmp_path, capsys):
     assert -1.37 < x < 0 and abs(y) < 0.7625
     result = run_trials(TrialsConfig(n=1, balls=str(f), camera_mode="projected"), progress=False)
     assert result.summary["counted"] == 1
+
+
+# issue 15's bad inputs: the command line ({tmp}: the folder of `_write_bad_files`), what its error names
+BAD_INPUTS = {
+    "1 deep JSON": ("sim fly --json --balls {tmp}/deep.jsonl", "nested too deeply"),
+    "2 ball target": ("sim fly --json --balls {tmp}/target.jsonl", "off the opponent's half"),
+    "4 no stereo pair": ("eval-perception --n 1 --rig {tmp}/nopairs.yaml", "no stereo pairs"),
+    "5 trigger_hz fast": ("eval-perception --n 1 --rig {tmp}/rate.yaml", "`trigger_hz` = 'fast'"),
+    "5 not UTF-8": ("eval-perception --n 1 --rig {tmp}/latin1.yaml", "not a UTF-8 text file"),
+    "6 random weights": ("bench predict --weights {tmp}/random.pt", "random.pt: not a weights file"),
+    "6 bare tensor": ("bench predict --weights {tmp}/tensor.pt", "holds a Tensor"),
+    "7 target inf": ("trials --n 1 --target inf,0", "TrialsConfig.target = (inf, 0.0)"),
+    "9 horizon 1e300": ("rollout --balls {tmp}/ball.jsonl --horizon 1e300", "--horizon 1e+300"),
+    "11 1e10 m/s": ("sim fly --json --balls {tmp}/fast.jsonl", "m/s a ball can fly"),
+}  # fmt: skip
+
+
+def _write_bad_files(tmp: Path) -> None:
+    import torch
+
+    from perception.rig import bundled_rig_path
+
+    ball = {"pos": [1.5, 0.0, 0.3], "vel": [-7.0, 0.0, 1.0], "spin": [0.0, 0.0, 0.0]}
+    camera = "{name: a, width: 640, height: 480, K: [[600,0,320],[0,600,240],[0,0,1]]}"
+    rig = bundled_rig_path().read_text()
+    files = {
+        "deep.jsonl": '{"pos": ' + "[" * 100_000 + "]" * 100_000 + "}\n",
+        "target.jsonl": json.dumps({**ball, "target": [-0.9, 0.0]}) + "\n",
+        "fast.jsonl": json.dumps({**ball, "vel": [-1e10, 0.0, 1.0]}) + "\n",
+        "ball.jsonl": json.dumps(ball) + "\n",
+        "nopairs.yaml": f"cameras:\n- {camera}\n",
+        "rate.yaml": rig.replace("trigger_hz: 200.0", "trigger_hz: fast"),
+    }
+    for name, text in files.items():
+        (tmp / name).write_text(text)
+    (tmp / "latin1.yaml").write_bytes("# caméra\n".encode("latin-1"))
+    (tmp / "random.pt").write_bytes(np.random.default_rng(0).bytes(1000))
+    torch.save(torch.zeros(3), tmp / "tensor.pt")
+
+
+@pytest.mark.parametrize("case", BAD_INPUTS)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, case):
+    """Each bad input of issue 15 exits 2 with one stderr line naming the problem, and prints nothing."""
+    _write_bad_files(tmp_path)
+    command, what = BAD_INPUTS[case]
+    assert main(command.format(tmp=tmp_path).split()) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith("ttbot: error: ") and captured.err.count("\n") == 1
+    assert what in captured.err and captured.out == ""
+
+
+def test_deeply_nested_ball_file_is_one_line_in_a_real_process(tmp_path):
+    """Run as a user runs it, the RecursionError of a deeply nested line is gone: exit 2, one line."""
+    _write_bad_files(tmp_path)
+    command, what = BAD_INPUTS["1 deep JSON"]
+    p = ttbot(*command.format(tmp=tmp_path).split())
+    assert p.returncode == 2 and p.stderr.count("\n") == 1
+    assert what in p.stderr and "Traceback" not in p.stderr
