@@ -308,10 +308,12 @@ def test_contact_bounce_is_still_available():
         WorldConfig(table_bounce="exact")
 
 
-def test_a_ball_mujoco_cannot_fly_has_no_bounce():
+def test_a_ball_mujoco_cannot_fly_has_no_bounce(tmp_path, monkeypatch):
     """At 1e10 m/s MuJoCo's acceleration diverges and it resets the world: the flight says so and stops,
     `sim fly`'s record has no bounce but a reason, and the next ball flies normally again."""
     from sim.flight import first_bounce_record
+
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to MUJOCO_LOG.TXT in the working folder
 
     wild = Ball(pos=[1.5, 0.0, 0.3], vel=[-1e10, 0.0, 1.0], spin=[0.0, 0.0, 0.0])
     flight = fly(wild, stop_at="first_bounce")
