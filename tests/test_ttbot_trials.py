@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from sim.launcher import launch
+from ttbot.errors import ConfigError
 from ttbot.trials import TrialsConfig, run_trials
 
 
@@ -96,3 +97,10 @@ def test_realtime_trials_run_at_wall_clock_pace_and_count_what_it_cost():
         assert r.realtime.predictions > 10
     assert rt["world_lag_ms_p99"] is not None and rt["world_lag_ms_max"] >= rt["world_lag_ms_p50"] >= 0
     json.dumps(s)
+
+
+@pytest.mark.parametrize("target", [(float("inf"), 0.0), (float("nan"), 0.0), (-0.5, 0.0), (0.9, 1.0)])
+def test_a_target_off_the_opponents_half_is_refused(target):
+    """The landing target must be a finite point on the opponent's half (an infinite one hung 60 s)."""
+    with pytest.raises(ConfigError, match="target.*opponent's half"):
+        TrialsConfig(target=target)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from ttbot.errors import InputError
@@ -62,10 +64,20 @@ def _rig(path: str | None) -> Any:
     return load_rig(path)
 
 
+def _check_rig_out(path: str) -> None:
+    """`--out` names a rig file that can be written: .yaml or .yml, in an existing folder."""
+    out = Path(path)
+    if out.suffix not in (".yaml", ".yml"):
+        raise InputError(f"--out {path}: a rig file ends in .yaml or .yml")
+    if not out.parent.is_dir():
+        raise InputError(f"--out {path}: there is no folder {out.parent}")
+
+
 def _calibrate(args: argparse.Namespace) -> int:
     from perception.calibration import calibrate_folder, parse_board
     from perception.rig import Rig, save_rig
 
+    _check_rig_out(args.out)
     cols, rows = parse_board(args.board)
     res = calibrate_folder(args.images, cols, rows, args.square)
     rig = Rig(cameras=res.rig.cameras, pairs=res.rig.pairs, trigger_hz=args.trigger_hz)
@@ -76,7 +88,7 @@ def _calibrate(args: argparse.Namespace) -> int:
             f"cx {c.K[0, 2]:.2f} cy {c.K[1, 2]:.2f} [px]"
         )
     print(f"stereo pair: RMS {res.rms_px['stereo']:.3f} px  baseline {1000 * res.baseline_m:.2f} mm")
-    print(f"views used: {len(res.views)}")
+    print(f"views used: {len(res.views)}, board tilts spread over {res.tilt_spread_deg:.1f} deg")
     for s in res.skipped:
         print(f"skipped {s}")
     comment = (
@@ -84,6 +96,9 @@ def _calibrate(args: argparse.Namespace) -> int:
         f"RMS reprojection error: left {res.rms_px['left']:.3f} px, right {res.rms_px['right']:.3f} px, "
         f"stereo {res.rms_px['stereo']:.3f} px. The left camera is the world origin."
     )
+    if res.warning:
+        print(f"ttbot: warning: {res.warning}", file=sys.stderr)
+        comment += f"\nWarning: {res.warning}"
     save_rig(rig, args.out, comment)
     print(f"wrote {args.out}")
     return 0
@@ -125,9 +140,7 @@ def _bench(args: argparse.Namespace) -> int:
     from sim.cameras import SyntheticCameras
 
     cv2.setNumThreads(1)
-    rig = _rig(args.rig)
-    if not rig.pairs:
-        raise InputError("bench perception: the rig has no stereo pair")
+    rig = _rig(args.rig)  # it has a stereo pair: load_rig checks
     a, b = rig.pairs[0]
     cams = SyntheticCameras(rig, "drawn", seed=0)
     # a ball crossing the robot's half, 8 m/s, drawn in advance: only the perception is timed
