@@ -7,6 +7,11 @@ samples it is interpolated with cubic Hermite splines on (q, dq), and ddq
 linearly, which is exact for the Ruckig profiles the planner samples densely.
 Arrays are stored as read-only copies.
 
+`JointTrajectory.path_extremes` is, per segment between samples and per
+joint, the lowest and highest position and the fastest speed of that
+interpolated path, exactly: it is what the safety layer checks the limits
+on, the path the drivers follow rather than its samples alone.
+
 `hermite` and `hermite_rate` are the cubic Hermite curve and its time
 derivative, the one interpolation of a state (position, velocity) between two
 samples that `robots` and `planning` use: `sample`, `positions` (many times at
@@ -17,7 +22,8 @@ flight between its RK4 steps.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from functools import cached_property
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,6 +55,24 @@ def _frozen(a: object, shape: tuple[int, ...] | None = None, name: str = "array"
         raise RobotError(f"{name} has shape {arr.shape}, expected {shape}")
     arr.setflags(write=False)
     return arr
+
+
+class PathExtremes(NamedTuple):
+    """The extremes of a trajectory's interpolated path on each of its S = len(times) - 1 segments
+    (from one sample to the next), per joint: arrays (S, n), times relative to `t0`.
+
+    Attributes:
+        q_low, t_low: the lowest position on the segment [rad] and when [s].
+        q_high, t_high: the highest position [rad] and when [s].
+        speed, t_speed: the largest |dq| [rad/s] and when [s].
+    """
+
+    q_low: FloatArray
+    t_low: FloatArray
+    q_high: FloatArray
+    t_high: FloatArray
+    speed: FloatArray
+    t_speed: FloatArray
 
 
 @dataclass(frozen=True)
@@ -107,6 +131,8 @@ class JointTrajectory:
         times = _frozen(self.times, None, "times")
         if times.ndim != 1 or times.size < 1:
             raise RobotError("trajectory needs at least one sample time")
+        if times[0] != 0.0:
+            raise RobotError(f"trajectory sample times start at 0 (relative to t0), not at {times[0]}")
         if times.size > 1 and not np.all(np.diff(times) > 0):
             raise RobotError("trajectory sample times must be strictly increasing")
         shape = (times.size, len(self.names))
@@ -150,3 +176,46 @@ class JointTrajectory:
         h = (self.times[i + 1] - self.times[i])[:, None]
         u = (s[:, None] - self.times[i][:, None]) / h
         return hermite(u, h, self.q[i], self.dq[i], self.q[i + 1], self.dq[i + 1])
+
+    @cached_property
+    def path_extremes(self) -> PathExtremes:
+        """The lowest and highest position and the largest speed of the interpolated path on every
+        segment, per joint (`PathExtremes`, read-only arrays computed once), exact up to rounding.
+
+        On a segment of `h` [s] the path is the cubic q(u) = a u^3 + b u^2 + c u + q0 of the fraction
+        u in [0, 1], with a = 2 q0 + h v0 - 2 q1 + h v1, b = -3 q0 - 2 h v0 + 3 q1 - h v1, c = h v0
+        (`hermite` expanded). Its position extremes lie at the ends or at the roots of
+        q'(u) = 3a u^2 + 2b u + c, its speed extremes (|q'(u)| / h) at the ends or at the root of
+        q''(u) = 6a u + 2b: so each is the largest of the curve at a few candidate fractions, every
+        segment and joint at once. A candidate that is no root in [0, 1] (complex, degenerate,
+        outside) is clipped into it and so still lies on the path: it never overstates an extreme.
+        The cost is linear in the number of samples and independent of the duration.
+        """
+        start, h = self.times[:-1, None], np.diff(self.times)[:, None]
+        q0, q1, v0, v1 = self.q[:-1], self.q[1:], self.dq[:-1], self.dq[1:]
+        # degenerate cubics give inf and NaN candidates, clipped below; a segment so long that h v
+        # overflows (some 1e308 s) gives NaN extremes, which the safety layer reads as out of limits
+        with np.errstate(all="ignore"):
+            a = 2 * q0 + h * v0 - 2 * q1 + h * v1
+            b = -3 * q0 - 2 * h * v0 + 3 * q1 - h * v1
+            c = h * v0
+            # the roots of 3a u^2 + 2b u + c, scaled so that squaring cannot overflow, in the stable
+            # form k / A and C / k (no cancellation between -B and the discriminant's root)
+            scale = np.maximum(np.maximum(np.abs(a), np.abs(b)), np.abs(c))
+            scale = np.where(scale > 0, scale, 1.0)
+            qa, qb, qc = 3 * a / scale, 2 * b / scale, c / scale
+            k = -0.5 * (qb + np.copysign(np.sqrt(np.maximum(qb * qb - 4 * qa * qc, 0.0)), qb))
+            at_q = np.stack([np.zeros_like(a), np.ones_like(a), k / qa, qc / k])
+            at_v = np.stack([np.zeros_like(a), np.ones_like(a), -b / (3 * a)])
+            at_q, at_v = (np.clip(np.nan_to_num(u, nan=0.0), 0.0, 1.0) for u in (at_q, at_v))
+            qs = ((a * at_q + b) * at_q + c) * at_q + q0  # (4, S, n)
+            vs = np.abs(((3 * a * at_v + 2 * b) * at_v + c) / h)  # (3, S, n)
+        lo, hi, fast = (idx[None] for idx in (np.argmin(qs, 0), np.argmax(qs, 0), np.argmax(vs, 0)))
+        return PathExtremes(
+            q_low=_frozen(np.take_along_axis(qs, lo, 0)[0]),
+            t_low=_frozen(start + h * np.take_along_axis(at_q, lo, 0)[0]),
+            q_high=_frozen(np.take_along_axis(qs, hi, 0)[0]),
+            t_high=_frozen(start + h * np.take_along_axis(at_q, hi, 0)[0]),
+            speed=_frozen(np.take_along_axis(vs, fast, 0)[0]),
+            t_speed=_frozen(start + h * np.take_along_axis(at_v, fast, 0)[0]),
+        )
