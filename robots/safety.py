@@ -6,8 +6,13 @@ with the same `SafetyLayer`, and the drivers' `Commander` checks every trajector
 which joint or body, at what time) when the trajectory
 
 * has other joints than the robot's, or non-finite samples;
-* leaves the position limits, or exceeds the speed or acceleration limits
-  (checked at every sample, with a relative tolerance for rounding);
+* leaves the position limits, or exceeds the speed or acceleration limits:
+  at every sample (with a relative tolerance for rounding), and positions and
+  speeds also on the path between samples, the cubic Hermite the drivers
+  follow (`JointTrajectory.path_extremes`, exact per segment, so the cost is
+  linear in the sample count and independent of the duration; the
+  acceleration feed-forward is interpolated linearly, so its samples are its
+  extremes);
 * starts far from the arm's current state (sampled at the state's time:
   position and speed differences beyond `start_tolerance_*`), or ends before now;
 * takes a link or the racket into a keep-out box.
@@ -26,10 +31,21 @@ box grown by the radius holds the centre (strictly). `margin_m` grows every
 sphere further: the planner checks its plans with 3 mm more than the
 drivers, so that a driver checking from a later state accepts them.
 The keep-out boxes are checked from now (the state's time, else the start)
-to the trajectory's end at instants `collision_check_dt_s` apart or less
-(10 ms: at the 6.3 rad/s of A1 the racket moves about 7 cm in that time,
-hence the sphere margins), the trajectory interpolated there as the drivers
-interpolate it (`JointTrajectory.positions`), however densely it is sampled.
+to the trajectory's end at poses spaced by motion, not by time: between two
+checked poses no joint moves further than it would in `collision_check_dt_s`
+at its speed limit (10 ms: at the 6.3 rad/s of A1 the racket moves about
+7 cm in that time, hence the sphere margins); each segment's largest speed on
+the interpolated path bounds how far it goes. A trajectory at rest is two
+poses however long it lasts; one that needs more than `max_keep_out_poses`
+(5000 poses, about 50 s of motion at the speed limit, some 40 ms of forward
+kinematics) is rejected, so the check's cost is bounded whatever is sent.
+The poses are the trajectory interpolated as the drivers interpolate it
+(`JointTrajectory.positions`), however densely it is sampled.
+
+`check` is the whole verdict; `check_path` is all of it but the start, which
+depends on the arm's state: a caller that checks off its control loop (the
+bridge) gets a `CheckedTrajectory` and hands it to `Commander.submit_checked`,
+which checks the start against the state of the moment.
 
 `lowest_heights` is the keep-out rule linearised for the IK: the height a
 sphere must keep to stay above every box under it (it takes every box for one
@@ -82,22 +98,33 @@ class SafetyConfig:
             docstring says who builds the table's).
         start_tolerance_q: largest |q_traj(t_now) - q_now| accepted [rad] ([m] for a rail).
         start_tolerance_dq: largest |dq_traj(t_now) - dq_now| accepted [rad/s].
-        limit_tolerance: relative tolerance on speed and acceleration limits [-].
+        limit_tolerance: relative tolerance on speed and acceleration limits at the samples [-].
+        path_speed_tolerance: relative tolerance on the speed limits between samples [-]: the cubic
+            Hermite through the samples of a jerk-limited profile that reaches a speed limit
+            overshoots it a little (full-limit Ruckig swings of the KR 6: by 1.3e-5 sampled every
+            2 ms, 8.5e-5 every 5 ms, 1.1e-3 every 20 ms; the planner keeps 1 % below the limits).
         position_tolerance: absolute tolerance on position limits [rad].
-        collision_check_dt_s: spacing of the keep-out checks along the trajectory [s].
+        collision_check_dt_s: the keep-out checks are no further apart than each joint moves in this
+            time at its speed limit [s] (module docstring).
+        max_keep_out_poses: the most poses the keep-out check evaluates for one trajectory [-]; one
+            that moves further is rejected.
     """
 
     keep_out: tuple[KeepOutBox, ...] = ()
     start_tolerance_q: float = 0.1
     start_tolerance_dq: float = 1.0
     limit_tolerance: float = 1e-6
+    path_speed_tolerance: float = 2e-3
     position_tolerance: float = 1e-9
     collision_check_dt_s: float = 0.01
+    max_keep_out_poses: int = 5000
 
     def __post_init__(self) -> None:
         check_positive(self, "start_tolerance_q", "start_tolerance_dq", "collision_check_dt_s")
         check(self.limit_tolerance >= 0, self, "limit_tolerance", ">= 0", self.limit_tolerance)
+        check(self.path_speed_tolerance >= 0, self, "path_speed_tolerance", ">= 0", self.path_speed_tolerance)
         check(self.position_tolerance >= 0, self, "position_tolerance", ">= 0", self.position_tolerance)
+        check(self.max_keep_out_poses >= 2, self, "max_keep_out_poses", ">= 2", self.max_keep_out_poses)
         boxes = tuple(b if isinstance(b, KeepOutBox) else KeepOutBox(**b) for b in self.keep_out)
         object.__setattr__(self, "keep_out", boxes)
 
@@ -113,6 +140,16 @@ def lowest_heights(boxes: Sequence[KeepOutBox], points: FloatArray, radii: Float
     under = (x > lo[:, 0] - r) & (x < hi[:, 0] + r) & (y > lo[:, 1] - r) & (y < hi[:, 1] + r)
     top: FloatArray = np.max(np.where(under, hi[:, 2], -np.inf), axis=1, initial=-np.inf)
     return top + radii
+
+
+@dataclass(frozen=True)
+class CheckedTrajectory:
+    """A trajectory `layer` found safe from `t_from` [s] to its end, all but its start
+    (`SafetyLayer.check_path`); `Commander.submit_checked` checks the start against the state."""
+
+    trajectory: JointTrajectory
+    t_from: float
+    layer: SafetyLayer
 
 
 class SafetyLayer:
@@ -168,6 +205,23 @@ class SafetyLayer:
 
     def check(self, traj: JointTrajectory, state: JointState | None = None) -> None:
         """Raise `SafetyViolation` unless `traj` is safe to execute from `state` (see the module doc)."""
+        self._check_limits(traj)
+        if state is not None:
+            self.check_start(traj, state)
+        self._check_keep_out(traj, traj.t0 if state is None else state.t)
+
+    def check_path(self, traj: JointTrajectory, t_from: float) -> CheckedTrajectory:
+        """Everything `check` checks but the start (the limits, the keep-out boxes from `t_from` [s]
+        on), for a caller that checks off its control loop; raise `SafetyViolation`, else the
+        trajectory marked as checked, for `Commander.submit_checked`."""
+        self._check_limits(traj)
+        if traj.t_end < t_from:
+            raise SafetyViolation(f"trajectory ended at t = {traj.t_end:.3f} s, before now ({t_from:.3f} s)")
+        self._check_keep_out(traj, t_from)
+        return CheckedTrajectory(traj, t_from, self)
+
+    def _check_limits(self, traj: JointTrajectory) -> None:
+        """The joints, finiteness, and the limits at the samples and on the path between them."""
         s, c = self.spec, self.config
         if traj.names != s.joint_names:
             raise SafetyViolation(f"trajectory joints {traj.names} are not the robot's {s.joint_names}")
@@ -188,19 +242,52 @@ class SafetyLayer:
         self._limit(
             traj, np.abs(traj.ddq) > s.ddq_max * rel, "over its acceleration limit", s.ddq_max, traj.ddq
         )
-        if state is not None:
-            self._check_start(traj, state)
-        times, qs = self._collision_samples(traj, traj.t0 if state is None else max(traj.t0, state.t))
+        # between samples, written as "not within" so that an extreme that overflowed into NaN (a
+        # segment of some 1e308 s) counts as outside
+        ext = traj.path_extremes
+        low, high = ~(ext.q_low >= s.q_min - tol), ~(ext.q_high <= s.q_max + tol)
+        self._path_limit(low, "below its lower position limit", ext.q_low, ext.t_low, s.q_min)
+        self._path_limit(high, "above its upper position limit", ext.q_high, ext.t_high, s.q_max)
+        fast = ~(ext.speed <= s.dq_max * (1.0 + c.path_speed_tolerance))
+        self._path_limit(fast, "over its speed limit", ext.speed, ext.t_speed, s.dq_max)
+
+    def _check_keep_out(self, traj: JointTrajectory, t_from: float) -> None:
+        """No part of the arm in a keep-out box from `t_from` [s] (or the start) to the end."""
+        if not self.config.keep_out:
+            return
+        times, qs = self._collision_samples(traj, max(traj.t0, t_from))
         self._check_centres(self.kinematics.sphere_centres(qs), times - traj.t0)
 
     def _collision_samples(self, traj: JointTrajectory, t_start: float) -> tuple[FloatArray, FloatArray]:
-        """The absolute times [s] from `t_start` to the end, at most `collision_check_dt_s` apart, at
-        which the keep-out boxes are checked, and the configurations there [rad]."""
-        n = max(2, int(np.ceil((traj.t_end - t_start) / self.config.collision_check_dt_s)) + 1)
-        times = np.linspace(t_start, traj.t_end, n)
+        """The absolute times [s] from `t_start` to the end at which the keep-out boxes are checked,
+        and the configurations there [rad]: spaced so that no joint moves between two of them
+        further than in `collision_check_dt_s` at its speed limit (module docstring); raise
+        `SafetyViolation` if that takes more than `max_keep_out_poses` poses.
+
+        Each segment's largest speed on the path (`path_extremes`) per joint, over the joint's limit
+        and the time step, is its rate of poses [1/s]; the poses are equally spaced in the running
+        sum of that rate (the "progress") and mapped back to time, linearly on each segment."""
+        c = self.config
+        if traj.times.size == 1:
+            return np.array([t_start]), traj.q[:1].copy()
+        rate = np.max(traj.path_extremes.speed / self.spec.dq_max, axis=1) / c.collision_check_dt_s
+        progress = np.concatenate([[0.0], np.cumsum(np.diff(traj.times) * rate)])
+        s_from = float(np.clip(t_start - traj.t0, 0.0, traj.duration))
+        span = progress[-1] - float(np.interp(s_from, traj.times, progress))
+        if not span <= c.max_keep_out_poses - 1:  # also catches a span that is not finite
+            raise SafetyViolation(
+                f"keep-out: the trajectory moves too far to check ({span:.3g} poses needed, at most "
+                f"{c.max_keep_out_poses}; at the speed limit that is "
+                f"{c.max_keep_out_poses * c.collision_check_dt_s:.0f} s of motion)"
+            )
+        grid = np.linspace(progress[-1] - span, progress[-1], max(2, int(np.ceil(span)) + 1))
+        s = np.clip(np.interp(grid, progress, traj.times), s_from, traj.duration)
+        times = traj.t0 + s
         return times, traj.positions(times)
 
-    def _check_start(self, traj: JointTrajectory, state: JointState) -> None:
+    def check_start(self, traj: JointTrajectory, state: JointState) -> None:
+        """Raise `SafetyViolation` unless `traj` at the state's time is within the start tolerances of
+        `state` and has not ended before it."""
         c, s = self.config, self.spec
         if state.names != s.joint_names:
             raise SafetyViolation(f"state joints {state.names} are not the robot's {s.joint_names}")
@@ -228,4 +315,16 @@ class SafetyLayer:
             raise SafetyViolation(
                 f"{self.spec.joint_names[j]} is {what} at t = {traj.times[i]:.3f} s "
                 f"({v:.4f}, limit {lim[j]:.4f})"
+            )
+
+    def _path_limit(
+        self, bad: NDArray[np.bool_], what: str, val: FloatArray, when: FloatArray, lim: FloatArray
+    ) -> None:
+        """Raise at the first segment and joint of `bad` (S, n), with the path's value `val` there and
+        its time `when` relative to t0 [s]."""
+        if np.any(bad):
+            i, j = np.argwhere(bad)[0]
+            raise SafetyViolation(
+                f"{self.spec.joint_names[j]} is {what} between samples {i} and {i + 1}, at "
+                f"t = {when[i, j]:.3f} s ({val[i, j]:.4f}, limit {lim[j]:.4f})"
             )

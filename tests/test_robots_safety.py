@@ -201,3 +201,94 @@ def test_a_sphere_at_its_lowest_height_is_outside_every_box():
     hi = np.array([b.hi for b in BOXES])[None] + radii[:, None, None]
     inside = np.all((pts[:, None] > lo) & (pts[:, None] < hi), axis=2)
     assert not inside.any()
+
+
+def sparse_over_a6_limit(t0=0.0):
+    """From rest at the ready pose: A6 to 0.2 rad below its upper limit at 2 rad/s, a second sample
+    there at -2 rad/s 0.5 s later, back to rest at the ready pose; every sample lies within the
+    limits, the cubic between the middle two rises h (v0 - v1) / 8 = 0.25 rad, past the limit."""
+    a6 = SPEC.q_max[5] - 0.2
+    q = np.tile(SPEC.q_ready, (4, 1))
+    q[1:3, 5] = a6
+    dq = np.zeros((4, SPEC.nq))
+    dq[1, 5], dq[2, 5] = 2.0, -2.0
+    times = np.array([0.0, 1.0, 1.5, 2.5])
+    return JointTrajectory(t0=t0, names=SPEC.joint_names, times=times, q=q, dq=dq, ddq=np.zeros_like(q))
+
+
+def test_a_sparse_trajectory_crossing_a_limit_between_its_samples_is_rejected():
+    """Every sample of the trajectory is within the limits, but the interpolated path the drivers
+    follow goes past A6's upper limit between samples 1 and 2: rejected, naming the joint, where
+    and how far; the same trajectory 0.1 rad lower passes."""
+    traj = sparse_over_a6_limit()
+    assert np.all(traj.q <= SPEC.q_max) and np.all(np.abs(traj.dq) <= SPEC.dq_max)
+    layer = SafetyLayer(SPEC, TABLE)
+    with pytest.raises(
+        SafetyViolation,
+        match=r"joint_a6 is above its upper position limit between samples 1 and 2, at t = 1\.250 s "
+        r"\(6\.1587",
+    ):
+        layer.check(traj, _rest(SPEC.q_ready))
+    lower = traj.q.copy()
+    lower[1:3, 5] -= 0.1
+    layer.check(_edit(traj, q=lower), _rest(SPEC.q_ready))
+
+
+def test_a_speed_limit_crossed_between_samples_is_rejected():
+    """Two samples at rest 10 ms apart, 0.1 rad apart on A1: the cubic between them peaks at
+    1.5 x 0.1 / 0.01 = 15 rad/s, over A1's 6.3 rad/s, although both samples are at rest."""
+    q = np.tile(SPEC.q_ready, (2, 1))
+    q[1, 0] += 0.1
+    z = np.zeros_like(q)
+    traj = JointTrajectory(t0=0.0, names=SPEC.joint_names, times=np.array([0.0, 0.01]), q=q, dq=z, ddq=z)
+    with pytest.raises(
+        SafetyViolation, match=r"joint_a1 is over its speed limit between samples 0 and 1.*15\.0000"
+    ):
+        SafetyLayer(SPEC, TABLE).check(traj, _rest(SPEC.q_ready))
+
+
+def test_keep_out_poses_are_spaced_by_motion_not_time():
+    """Between consecutive keep-out poses of a swing no joint moves, anywhere on the path, further
+    than it would in `collision_check_dt_s` at its speed limit; a trajectory at rest is two poses
+    whether it lasts 1 s or 600 s; one moving too far for `max_keep_out_poses` is rejected."""
+    layer = SafetyLayer(SPEC, TABLE)
+    traj = typical_swing(SPEC)
+    times, qs = layer._collision_samples(traj, traj.t0)
+    step = SPEC.dq_max * TABLE.collision_check_dt_s
+    for a, b, q_a in zip(times[:-1], times[1:], qs[:-1], strict=True):
+        between = traj.positions(np.linspace(a, b, 50))
+        assert np.all(np.abs(between - q_a) <= step * (1 + 1e-6))
+    assert times[0] == traj.t0 and times[-1] == traj.t_end
+    for duration in (1.0, 600.0):
+        z = np.zeros((2, SPEC.nq))
+        rest = JointTrajectory(
+            0.0, SPEC.joint_names, np.array([0.0, duration]), np.tile(SPEC.q_ready, (2, 1)), z, z
+        )
+        assert len(layer._collision_samples(rest, 0.0)[0]) == 2
+        layer.check(rest, _rest(SPEC.q_ready))
+    few = SafetyLayer(SPEC, dataclasses.replace(TABLE, max_keep_out_poses=10))
+    with pytest.raises(SafetyViolation, match="moves too far to check"):
+        few.check(traj, _rest(SPEC.q_ready))
+
+
+def test_check_path_leaves_the_start_to_the_state_of_the_moment():
+    """`check_path` accepts a swing whatever the arm's state (the start is not its part) and marks it
+    checked from the given time; a path that is unsafe, or over before that time, is rejected."""
+    layer = SafetyLayer(SPEC, TABLE)
+    checked = layer.check_path(typical_swing(SPEC), 0.1)
+    assert checked.t_from == 0.1 and checked.layer is layer
+    with pytest.raises(SafetyViolation, match="between samples"):
+        layer.check_path(sparse_over_a6_limit(), 0.0)
+    with pytest.raises(SafetyViolation, match="before now"):
+        layer.check_path(typical_swing(SPEC), 5.0)
+
+
+def test_a_segment_too_long_to_compute_is_rejected_not_waved_through():
+    """Two samples 1e308 s apart moving at 6 rad/s on A1 (within its limit): the path's extremes
+    overflow, and the layer rejects the trajectory rather than read NaN as within the limits."""
+    q = np.tile(SPEC.q_ready, (2, 1))
+    dq = np.zeros_like(q)
+    dq[:, 0] = 6.0
+    traj = JointTrajectory(0.0, SPEC.joint_names, np.array([0.0, 1e308]), q, dq, np.zeros_like(q))
+    with pytest.raises(SafetyViolation, match="joint_a1 is .* between samples 0 and 1"):
+        SafetyLayer(SPEC).check(traj)
