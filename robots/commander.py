@@ -3,8 +3,12 @@
 A `Commander` owns the safety layer (`robots.safety`: the robot's limits always,
 the keep-out boxes its `SafetyConfig` holds) and the watchdog. Drivers hand it new
 trajectories (`submit`, checked by the safety layer against the current
-state), stop requests and e-stops, and ask it each control cycle for the
-reference (q, dq, ddq) at time t (`reference`). Precedence, highest first:
+state; or `submit_checked`, a trajectory the safety layer checked off the
+control loop, whose start alone is checked against the current state), stop
+requests and e-stops, and ask it each control cycle for the reference
+(q, dq, ddq) at time t (`reference`). `reject` counts a command refused
+before it reached the commander (a bridge's undecodable or oversized
+message), so that `status` counts every refusal. Precedence, highest first:
 the e-stop (latched until `release_estop`, which needs the arm at rest),
 then the watchdog's stop, then an operator `stop`, then the last accepted
 trajectory, else holding the last reference. Every stop is a Ruckig
@@ -19,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robots.safety import SafetyConfig, SafetyLayer
+from robots.safety import CheckedTrajectory, SafetyConfig, SafetyLayer
 from robots.spec import RobotSpec
 from robots.trajectory import JointState, JointTrajectory
 from robots.watchdog import Watchdog, WatchdogConfig, braking_trajectory
@@ -83,14 +87,42 @@ class Commander:
 
     def submit(self, traj: JointTrajectory, state: JointState) -> None:
         """Accept `traj` from now on, or raise `SafetyViolation` (the e-stop rejects everything)."""
-        if self._estop:
-            self._counts[0] += 1
-            raise SafetyViolation("e-stop engaged: commands are refused until release_estop()")
+        self._refuse_under_estop()
         try:
             self.safety.check(traj, state)
         except SafetyViolation:
             self._counts[0] += 1
             raise
+        self._accept(traj, state)
+
+    def submit_checked(self, checked: CheckedTrajectory, state: JointState) -> None:
+        """Accept a trajectory this commander's safety layer checked from `checked.t_from` on
+        (`SafetyLayer.check_path`, off the control loop), checking its start against `state`; raise
+        `SafetyViolation` like `submit`, also when it was checked from later than now."""
+        if checked.layer is not self.safety:
+            raise RobotError("the trajectory was checked by another safety layer than this commander's")
+        self._refuse_under_estop()
+        try:
+            if checked.t_from > state.t:
+                raise SafetyViolation(
+                    f"trajectory checked from t = {checked.t_from:.3f} s, later than now ({state.t:.3f} s)"
+                )
+            self.safety.check_start(checked.trajectory, state)
+        except SafetyViolation:
+            self._counts[0] += 1
+            raise
+        self._accept(checked.trajectory, state)
+
+    def reject(self) -> None:
+        """Count a command refused before it reached the commander (its sender reports why)."""
+        self._counts[0] += 1
+
+    def _refuse_under_estop(self) -> None:
+        if self._estop:
+            self._counts[0] += 1
+            raise SafetyViolation("e-stop engaged: commands are refused until release_estop()")
+
+    def _accept(self, traj: JointTrajectory, state: JointState) -> None:
         self._counts[1] += 1
         self._active = traj
         self._hold = None

@@ -5,6 +5,7 @@ import pytest
 
 import robots
 from robots.commander import Commander
+from robots.safety import SafetyLayer
 from robots.swing import typical_swing
 from robots.trajectory import JointState
 from ttbot.errors import RobotError, SafetyViolation
@@ -94,3 +95,32 @@ def test_watchdog_stop_says_why():
     _run(cmd, traj.t_end + 0.002, traj.t_end + 0.5)
     assert cmd.status.mode == "hold"
     np.testing.assert_allclose(cmd._ref[1], 0.0, atol=1e-12)
+
+
+def test_a_trajectory_checked_off_the_loop_is_accepted_after_its_start_check():
+    """A trajectory the commander's safety layer checked (`check_path`) is accepted once its start
+    matches the state; it is refused, and counted, when it starts far from the arm, when it was
+    checked from later than now, or under the e-stop; `reject` counts a refusal made elsewhere."""
+    cmd = _start()
+    far = cmd.safety.check_path(typical_swing(SPEC, t0=0.0), 0.0)
+    moved = JointState(t=0.0, names=SPEC.joint_names, q=SPEC.q_ready + 0.5, dq=np.zeros(6))
+    with pytest.raises(SafetyViolation, match="starts far"):
+        cmd.submit_checked(far, moved)
+    with pytest.raises(SafetyViolation, match="later than now"):
+        cmd.submit_checked(cmd.safety.check_path(typical_swing(SPEC, t0=0.0), 0.05), _follow(cmd, 0.0))
+    cmd.reject()
+    assert (cmd.status.rejected, cmd.status.accepted) == (3, 0)
+    cmd.submit_checked(cmd.safety.check_path(typical_swing(SPEC, t0=0.0), 0.0), _follow(cmd, 0.001))
+    assert cmd.status.mode == "tracking" and cmd.status.accepted == 1
+    cmd.estop(0.002)
+    with pytest.raises(SafetyViolation, match="e-stop engaged"):
+        cmd.submit_checked(cmd.safety.check_path(typical_swing(SPEC, t0=0.0), 0.002), _follow(cmd, 0.003))
+    assert cmd.status.rejected == 4
+
+
+def test_only_the_commanders_own_safety_layer_vouches_for_a_trajectory():
+    """A trajectory checked by another safety layer (other rules) is a programming error, refused."""
+    cmd = _start()
+    other = SafetyLayer(SPEC).check_path(typical_swing(SPEC, t0=0.0), 0.0)
+    with pytest.raises(RobotError, match="another safety layer"):
+        cmd.submit_checked(other, _follow(cmd, 0.0))
