@@ -6,9 +6,8 @@ prefix (default `tt`):
 
 * `<prefix>/arm/command`  JointTrajectory, client -> bridge. Times in the
   bridge's clock (`JointState.t`); each one replaces the current trajectory
-  once the safety layer accepts it (limits, start near the current state,
-  the table's keep-out zones, `planning.keep_out`); a rejected one leaves the
-  arm on its current course.
+  once it is accepted (see "What is checked"); a rejected one leaves the arm
+  on its current course.
 * `<prefix>/arm/control`  ArmCommand, client -> bridge: `estop` (always
   wins, latched), `stop` (brake to rest, later commands accepted), `resume`
   (release the e-stop; only at rest).
@@ -18,6 +17,22 @@ prefix (default `tt`):
   (10 Hz) and at once on every change: status text
   "<mode>; <reason>; accepted=<n>; rejected=<m>", mode one of hold,
   tracking, stopping, estop; a rejection reads "rejected; <why>; ...".
+
+What is checked. Nothing that arrives can stop the loop or move the arm
+unchecked: each command's payload is bounded in size (that of a trajectory of
+`max_samples` samples), decoded, bounded (`max_samples`, `max_duration_s`, a
+start no more than `max_start_ahead_s` ahead of the bridge's clock) and then
+checked by the safety layer (`robots.safety`: limits at the samples and on the
+interpolated path between them, the table's keep-out zones,
+`planning.keep_out`) in a checker thread, off the 1 kHz loop; the loop gets
+the verdict and checks only the start against the state of the moment
+(`Commander.submit_checked`). Every refusal, whatever the cause (malformed or
+truncated payload, non-finite values, out of bounds, unsafe, superseded by
+newer commands while more than `max_pending_commands` waited, an unknown or
+malformed control, an exception while checking), is counted in `rejected` and its reason heartbeated. A
+command's check costs time linear in its sample count and bounded whatever its
+duration, so the checker keeps up with the planner's strokes (about 1 s long,
+200 samples).
 
 Stale commands: a trajectory that runs out while the arm moves, or no
 command for `command_timeout_s` (1 s) while it moves, makes the bridge brake
@@ -30,18 +45,23 @@ the robot controller's, and the bridge hands it trajectories.
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
 from dataclasses import dataclass
 
+import numpy as np
+import zenoh
+
 from planning.keep_out import table_safety
 from robots.commander import Status
 from robots.driver import Driver
-from robots.safety import SafetyConfig, SafetyLayer
+from robots.safety import CheckedTrajectory, SafetyConfig, SafetyLayer
 from robots.spec import RobotSpec
 from robots.trajectory import JointState, JointTrajectory
-from ttbot.config import check_positive
-from ttbot.errors import RobotError, SafetyViolation, TransportError
+from ttbot import messages
+from ttbot.config import check, check_positive
+from ttbot.errors import DecodeError, RobotError, SafetyViolation, TransportError
 from ttbot.messages import ArmCommand, Heartbeat
 from ttbot.transport import Bus
 
@@ -52,20 +72,35 @@ CONTROL_COMMANDS = ("estop", "stop", "resume")
 
 @dataclass(frozen=True, kw_only=True)
 class BridgeConfig:
-    """Rates of the bridge.
+    """Rates of the bridge and the bounds of the commands it takes.
 
     Attributes:
         state_rate_hz: JointState publication rate [Hz] (bridge clock).
         status_rate_hz: heartbeat rate [Hz].
         realtime: pace the simulation to wall-clock time (False: as fast as it goes).
+        max_duration_s: longest trajectory accepted, first to last sample [s] (the planner's
+            strokes, to the hit and back to the ready pose, last about 1 s).
+        max_samples: most samples in a trajectory [-] (a planner stroke has about 200, sampled
+            every 5 ms); it also bounds the payload decoded.
+        max_start_ahead_s: latest start accepted, after the bridge's clock [s] (a client plans from
+            the latest state, so its trajectories start at most its latency ahead).
+        max_pending_commands: most commands waiting to be checked [-]; when one more arrives, the
+            oldest is rejected as superseded (each command replaces the previous one anyway).
     """
 
     state_rate_hz: float = 500.0
     status_rate_hz: float = 10.0
     realtime: bool = True
+    max_duration_s: float = 30.0
+    max_samples: int = 20_000
+    max_start_ahead_s: float = 1.0
+    max_pending_commands: int = 4
 
     def __post_init__(self) -> None:
-        check_positive(self, "state_rate_hz", "status_rate_hz")
+        check_positive(self, "state_rate_hz", "status_rate_hz", "max_duration_s", "max_start_ahead_s")
+        check(self.max_samples >= 1, self, "max_samples", "at least 1", self.max_samples)
+        pending = self.max_pending_commands
+        check(pending >= 1, self, "max_pending_commands", "at least 1", pending)
 
 
 def status_text(s: Status) -> str:
@@ -83,8 +118,53 @@ def parse_status(text: str, t: float = 0.0) -> Status:
         raise RobotError(f"not a bridge status: {text!r}") from exc
 
 
+def admit(traj: JointTrajectory, now: float, config: BridgeConfig) -> None:
+    """Raise `SafetyViolation` unless `traj` lies within the bridge's bounds (`config`) at the
+    bridge's time `now` [s]: its sample count, its duration and how far ahead it starts."""
+    if traj.times.size > config.max_samples:
+        raise SafetyViolation(
+            f"trajectory has {traj.times.size} samples, over max_samples {config.max_samples}"
+        )
+    if not traj.duration <= config.max_duration_s:
+        raise SafetyViolation(
+            f"trajectory lasts {traj.duration:.6g} s, over max_duration_s {config.max_duration_s} s"
+        )
+    if not traj.t0 - now <= config.max_start_ahead_s:
+        raise SafetyViolation(
+            f"trajectory starts at t = {traj.t0:.6g} s, more than max_start_ahead_s "
+            f"{config.max_start_ahead_s} s after now ({now:.3f} s)"
+        )
+
+
+def trajectory_payload_bytes(spec: RobotSpec, samples: int) -> int:
+    """The wire size [bytes] of a trajectory of `spec`'s joints with `samples` samples: each sample
+    adds the same number of bytes to the encoding of one."""
+
+    def at_rest(k: int) -> JointTrajectory:
+        z = np.zeros((k, spec.nq))
+        return JointTrajectory(0.0, spec.joint_names, np.arange(k, dtype=np.float64), z, z, z)
+
+    one, two = len(messages.encode(at_rest(1))), len(messages.encode(at_rest(2)))
+    return one + (samples - 1) * (two - one)
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """A command or control refused before it reached the commander, and why."""
+
+    reason: str
+
+
 class Bridge:
-    """Serves the MuJoCo arm of `spec` on `bus` (see the module doc)."""
+    """Serves the MuJoCo arm of `spec` on `bus` (see the module doc).
+
+    Three kinds of threads meet here. Zenoh's deliver the messages: a command's payload is queued
+    for the checker (or rejected at once when too big), a control is decoded.
+    The checker thread (`run` starts it) turns each payload into a verdict, a `CheckedTrajectory`
+    or a `Rejection`; it alone uses the commander's safety layer's kinematics. The loop thread
+    (`run`) applies controls and verdicts in order of arrival and alone touches the commander,
+    the driver and the world; it never waits on the others.
+    """
 
     def __init__(self, spec: RobotSpec, bus: Bus, config: BridgeConfig | None = None) -> None:
         from robots.mujoco_driver import MujocoDriver
@@ -95,41 +175,123 @@ class Bridge:
         self.world = build_world(robot=spec)
         self.driver = MujocoDriver(self.world.model, self.world.data, spec, safety=table_safety())
         self.driver.set_state(spec.q_ready)
-        self.commands = bus.queue("command", JointTrajectory)
-        self.controls = bus.queue("arm_control", ArmCommand)
+        self.commander = self.driver.commander
+        self.max_payload_bytes = trajectory_payload_bytes(spec, self.config.max_samples)
+        self._now = self.world.t  # the bridge's clock [s] as the loop last stepped it, for the checker
+        self._pending: queue.Queue[bytes] = queue.Queue(maxsize=self.config.max_pending_commands)
+        self._verdicts: queue.Queue[ArmCommand | CheckedTrajectory | Rejection] = queue.Queue()
+        self._subscribers = [
+            bus.session.declare_subscriber(bus.key("command"), self._on_command),
+            bus.session.declare_subscriber(bus.key("arm_control"), self._on_control),
+        ]
         self.state_pub = bus.publisher("state")
         self.heartbeat_pub = bus.publisher("heartbeat")
         self._seq = 0
-        self._last_text = ""
         self._last_mode_reason = ""
         self.published_states = 0
         self.overruns = 0
 
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        """A Zenoh thread: queue a command's payload for the checker, or reject it at once (too big)."""
+        size = len(sample.payload)
+        if size > self.max_payload_bytes:
+            why = f"command of {size} bytes, over the {self.max_payload_bytes} of max_samples samples"
+            self._verdicts.put(Rejection(why))
+            return
+        payload = sample.payload.to_bytes()
+        while True:  # the newest command goes in; when too many wait, the oldest is superseded
+            try:
+                self._pending.put_nowait(payload)
+                return
+            except queue.Full:
+                try:
+                    self._pending.get_nowait()
+                except queue.Empty:
+                    continue
+                self._verdicts.put(Rejection("superseded: newer commands arrived before it was checked"))
+
+    def _on_control(self, sample: zenoh.Sample) -> None:
+        """A Zenoh thread: decode a control for the loop (a malformed one is a rejection)."""
+        try:
+            self._verdicts.put(messages.decode(sample.payload.to_bytes(), ArmCommand))
+        except DecodeError as exc:
+            self._verdicts.put(Rejection(f"malformed control: {exc}"))
+
+    def _check_commands(self, done: threading.Event) -> None:
+        """The checker thread: a verdict for each pending command, until `done` is set."""
+        while not done.is_set():
+            try:
+                payload = self._pending.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            self._verdicts.put(self.verdict(payload, self._now))
+
+    def verdict(self, payload: bytes, now: float) -> CheckedTrajectory | Rejection:
+        """What a command's `payload` should do at the bridge's time `now` [s]: the trajectory
+        checked from `now` on, or why it is refused; never an exception."""
+        try:
+            traj = messages.decode(payload, JointTrajectory)
+            admit(traj, now, self.config)
+            return self.commander.safety.check_path(traj, now)
+        except DecodeError as exc:
+            return Rejection(f"malformed command: {exc}")
+        except SafetyViolation as exc:
+            return Rejection(exc.reason)
+        except Exception as exc:  # whatever a payload provokes is its rejection; the traceback is logged
+            log.exception("bridge: checking a command failed")
+            return Rejection(f"command check failed: {type(exc).__name__}: {exc}")
+
     def _beat(self, text: str) -> None:
         self._seq += 1
         self.heartbeat_pub.put(Heartbeat(t=self.world.t, node="bridge", seq=self._seq, status=text))
-        self._last_text = text
+
+    def _apply(self, item: ArmCommand | CheckedTrajectory | Rejection) -> str | None:
+        """Apply one control or verdict; the reason if it is a refusal (counted), else None."""
+        t = self.world.t
+        if isinstance(item, Rejection):
+            self.commander.reject()
+            return item.reason
+        if isinstance(item, CheckedTrajectory):
+            try:
+                self.commander.submit_checked(item, self.driver.state())
+            except SafetyViolation as exc:  # counted by the commander
+                return exc.reason
+            return None
+        if item.command == "estop":
+            self.commander.estop(t, f"e-stop: {item.reason or 'requested'}")
+        elif item.command == "stop":
+            self.commander.stop(t, f"stop: {item.reason or 'requested'}")
+        elif item.command == "resume":
+            try:
+                self.driver.release_estop()
+            except RobotError as exc:
+                self.commander.reject()
+                return str(exc)
+        else:
+            why = f"unknown arm control {item.command!r} (known: {', '.join(CONTROL_COMMANDS)})"
+            self.commander.reject()
+            return why
+        return None
 
     def _apply_inputs(self) -> None:
-        for ctl in self.controls.drain():
-            if ctl.command == "estop":
-                self.driver.commander.estop(self.world.t, f"e-stop: {ctl.reason or 'requested'}")
-            elif ctl.command == "stop":
-                self.driver.commander.stop(self.world.t, f"stop: {ctl.reason or 'requested'}")
-            elif ctl.command == "resume":
-                try:
-                    self.driver.release_estop()
-                except RobotError as exc:
-                    s = self.driver.status
-                    self._beat(f"rejected; {exc}; accepted={s.accepted}; rejected={s.rejected}")
-            else:
-                log.warning("bridge: unknown arm control %r ignored", ctl.command)
-        for traj in self.commands.drain():
+        """Apply every control and verdict that arrived; heartbeat the last refusal among them."""
+        refused = None
+        while True:
             try:
-                self.driver.send(traj)
-            except SafetyViolation as exc:
-                s = self.driver.status
-                self._beat(f"rejected; {exc.reason}; accepted={s.accepted}; rejected={s.rejected}")
+                item = self._verdicts.get_nowait()
+            except queue.Empty:
+                break
+            try:
+                reason = self._apply(item)
+            except Exception as exc:  # the loop outlives any input; the traceback is logged
+                log.exception("bridge: applying an input failed")
+                reason = f"input failed: {type(exc).__name__}: {exc}"
+                self.commander.reject()
+            if reason is not None:
+                refused = reason
+        if refused is not None:
+            s = self.commander.status
+            self._beat(f"rejected; {refused}; accepted={s.accepted}; rejected={s.rejected}")
 
     def step(self) -> None:
         """One 1 ms control cycle: apply what arrived, drive the arm, step the physics, publish."""
@@ -137,6 +299,7 @@ class Bridge:
         self._apply_inputs()
         self.driver.control()
         self.world.step()
+        self._now = self.world.t
         k = int(round(self.world.t / dt))
         per_state = max(1, int(round(1.0 / (self.config.state_rate_hz * dt))))
         if k % per_state == 0:
@@ -150,7 +313,20 @@ class Bridge:
             self._last_mode_reason = mode_reason
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
-        """Serve until `stop` is set (or `duration_s` of bridge time has passed)."""
+        """Serve until `stop` is set (or `duration_s` of bridge time has passed); commands are
+        checked in a second thread meanwhile."""
+        done = threading.Event()
+        checker = threading.Thread(
+            target=self._check_commands, args=(done,), name="bridge-check", daemon=True
+        )
+        checker.start()
+        try:
+            self._serve(stop, duration_s)
+        finally:
+            done.set()
+            checker.join()
+
+    def _serve(self, stop: threading.Event, duration_s: float | None) -> None:
         self._beat(status_text(self.driver.status))
         wall0, sim0 = time.perf_counter(), self.world.t
         while not stop.is_set() and (duration_s is None or self.world.t - sim0 < duration_s):
