@@ -30,9 +30,13 @@ class PredictorNode(LockstepNode):
 
     def step(self, up: Ack | BallObservation) -> bool:
         """Predict from the observation of this frame (lockstep: `up` is perception's Ack) or from `up`
-        itself (free-running: every observation, in arrival order)."""
+        itself (free-running: every observation goes into the filter, in arrival order, but when some
+        queued up while the last prediction was computed, one prediction is made, from the newest)."""
         if isinstance(up, BallObservation):
-            obs = up
+            backlog = self.observations.drain()
+            for older in [up, *backlog][:-1]:
+                self.predictor.observe(older.t, older.xyz, older.cov)
+            obs = backlog[-1] if backlog else up
         else:
             if not up.has_data:
                 return False
