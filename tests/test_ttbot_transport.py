@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import pytest
 
-from ttbot.errors import TransportError
+from ttbot.errors import ConfigError, TransportError
 from ttbot.messages import Heartbeat
-from ttbot.transport import Bus, free_loopback_port, loopback_config, open_session
+from ttbot.transport import Bus, free_loopback_port, load_config, loopback_config, on_loopback, open_session
 
 
 @pytest.fixture
@@ -127,3 +128,60 @@ def test_bad_prefix_is_refused():
             Bus(session, prefix="tt/*")
     finally:
         session.close()
+
+
+def test_endpoints_on_loopback_are_told_apart():
+    """Loopback addresses, localhost and local sockets stay on the machine; any other address or a host
+    name (it may resolve anywhere) does not."""
+    local = ["tcp/127.0.0.1:7447", "tls/localhost:7447", "tcp/[::1]:7447", "udp/127.0.0.5:1?x=y#z=w"]
+    assert all(on_loopback(ep) for ep in local + ["unixsock-stream//tmp/zenoh.sock"])
+    assert not any(
+        on_loopback(ep) for ep in ["tcp/0.0.0.0:7447", "tcp/[::]:0", "tls/10.0.0.2:7447", "tls/rig:7447"]
+    )
+
+
+def test_a_config_file_beyond_loopback_is_named_in_one_warning_line(tmp_path, capsys):
+    """A file that listens or connects off loopback, or leaves multicast scouting on (Zenoh's default), is
+    loaded as it is, with one line on stderr naming what it opens; Zenoh's default listen endpoint of a
+    router that names none (every interface) counts too. Nothing is opened here."""
+    wide = tmp_path / "wide.json5"
+    wide.write_text(
+        '{mode: "peer", listen: {endpoints: ["tcp/0.0.0.0:7447", "tcp/127.0.0.1:0"]},'
+        ' connect: {endpoints: ["tls/192.168.1.10:7447"]}}'
+    )
+    conf = load_config(wide)
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tls/192.168.1.10:7447"]
+    assert capsys.readouterr().err == (
+        f"warning: --zenoh-config {wide} listens on tcp/0.0.0.0:7447; connects to tls/192.168.1.10:7447;"
+        " scouts by multicast on 224.0.0.224:7446 (beyond loopback)\n"
+    )
+    router = tmp_path / "router.json5"
+    router.write_text('{mode: "router", scouting: {multicast: {enabled: false}}}')
+    load_config(router)
+    assert (
+        capsys.readouterr().err
+        == f"warning: --zenoh-config {router} listens on tcp/[::]:7447 (beyond loopback)\n"
+    )
+
+
+def test_loopback_config_files_load_without_a_warning(tmp_path, capsys):
+    """A file on loopback with multicast scouting off, and every shipped deployment config, load silently."""
+    local = tmp_path / "local.json5"
+    local.write_text(
+        '{mode: "client", connect: {endpoints: ["tls/localhost:7447", "tcp/[::1]:7448"]},'
+        " scouting: {multicast: {enabled: false}}}"
+    )
+    shipped = sorted((Path(__file__).resolve().parents[1] / "configs" / "zenoh").glob("*.json5"))
+    assert len(shipped) >= 4
+    for f in [local, *shipped]:
+        load_config(f)
+    assert capsys.readouterr().err == ""
+
+
+def test_a_bad_config_file_is_a_config_error(tmp_path):
+    """A file Zenoh refuses (unknown field, or missing) is a ConfigError naming it."""
+    bad = tmp_path / "bad.json5"
+    bad.write_text('{mode: "peer", listn: {}}')
+    for f in (bad, tmp_path / "missing.json5"):
+        with pytest.raises(ConfigError, match=str(f)):
+            load_config(f)

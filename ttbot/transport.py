@@ -6,7 +6,10 @@ free one) and connecting to the loopback endpoints it is given. Zenoh's own
 defaults (multicast scouting to 224.0.0.224, listening on every interface) are
 therefore never in effect. A deployment passes `--zenoh-config FILE` (a Zenoh
 JSON5 file: router mode, TLS, authentication, access control are Zenoh's own
-features) and that file is used as it is.
+features) and that file is used as it is; one that listens or connects beyond
+loopback, or scouts by multicast (Zenoh's default where a file does not turn
+it off), gets one warning line on stderr naming what it opens (`load_config`).
+`configs/zenoh/` is such a deployment: one router, mutual TLS, access control.
 
 Key expressions live under one prefix (default `tt`): `tt/ball/observation`,
 `tt/ball/prediction`, `tt/arm/command`, `tt/arm/state`, `tt/sim/event`, ...
@@ -19,9 +22,11 @@ never a stale backlog).
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import queue
 import socket
+import sys
 import threading
 import time
 from collections.abc import Iterable
@@ -32,7 +37,7 @@ from typing import Any, Generic, TypeVar
 import zenoh
 
 from ttbot import messages
-from ttbot.errors import DecodeError, TransportError
+from ttbot.errors import ConfigError, DecodeError, TransportError
 
 T = TypeVar("T")
 
@@ -73,18 +78,68 @@ def loopback_config(
     return conf
 
 
+ZENOH_MULTICAST = "224.0.0.224:7446"  # Zenoh's scouting address where a config file names none
+LOCAL_PROTOCOLS = ("unixsock-stream", "unixpipe")  # links that never leave the machine
+
+
+def on_loopback(endpoint: str) -> bool:
+    """Whether a Zenoh endpoint (`proto/host:port[?...][#...]`) stays on this machine: a loopback
+    address, `localhost`, or a local socket."""
+    proto, _, address = endpoint.partition("/")
+    if proto in LOCAL_PROTOCOLS:
+        return True
+    host = address.split("?")[0].split("#")[0].rpartition(":")[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name: it may resolve to anything
+
+
+def _for_mode(value: Any, mode: str) -> list[str]:
+    """The endpoints of `mode` in a config value that is a list or a per-mode dict."""
+    if isinstance(value, dict):
+        value = value.get(mode) or []
+    return [str(v) for v in value or []]
+
+
+def beyond_loopback(conf: zenoh.Config) -> list[str]:
+    """What a configuration opens beyond loopback, in words: the listen and connect endpoints off loopback
+    (with Zenoh's defaults where it names none: a peer listens on tcp/[::]:0) and multicast scouting."""
+    mode = json.loads(conf.get_json("mode")) or "peer"
+    opened = []
+    for what, key in (("listens on", "listen/endpoints"), ("connects to", "connect/endpoints")):
+        off = [ep for ep in _for_mode(json.loads(conf.get_json(key)), mode) if not on_loopback(ep)]
+        if off:
+            opened.append(f"{what} {', '.join(off)}")
+    if json.loads(conf.get_json("scouting/multicast/enabled")) is not False:
+        address = json.loads(conf.get_json("scouting/multicast/address")) or ZENOH_MULTICAST
+        opened.append(f"scouts by multicast on {address}")
+    return opened
+
+
+def load_config(config_file: str | Path) -> zenoh.Config:
+    """A Zenoh JSON5 config file, used as it is (`ConfigError` if Zenoh refuses it); one warning line on
+    stderr names what it opens beyond loopback: the user's choice, but not the project's default."""
+    try:
+        conf = zenoh.Config.from_file(str(config_file))
+    except zenoh.ZError as exc:
+        raise ConfigError(f"--zenoh-config {config_file}: {exc}") from exc
+    if opened := beyond_loopback(conf):
+        print(f"warning: --zenoh-config {config_file} {'; '.join(opened)} (beyond loopback)", file=sys.stderr)
+    return conf
+
+
 def open_session(
     config_file: str | Path | None = None,
     *,
     listen: Iterable[str] = ("tcp/127.0.0.1:0",),
     connect: Iterable[str] = (),
 ) -> zenoh.Session:
-    """Open a Zenoh session from `config_file` (used as it is) or the loopback default."""
+    """Open a Zenoh session from `config_file` (`load_config`) or the loopback default."""
+    conf = load_config(config_file) if config_file is not None else loopback_config(listen, connect)
     try:
-        if config_file is not None:
-            conf = zenoh.Config.from_file(str(config_file))
-        else:
-            conf = loopback_config(listen, connect)
         return zenoh.open(conf)
     except zenoh.ZError as exc:
         raise TransportError(
