@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from ttbot import __version__
 from ttbot.errors import InputError, TTBotError
 
-COMMAND_MODULES = ("sim", "robots", "perception", "prediction", "identify", "planning", "trials")
+COMMAND_MODULES = ("sim", "robots", "perception", "prediction", "identify", "planning", "trials", "deploy")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name in COMMAND_MODULES:
         importlib.import_module(f"ttbot.commands.{name}").register(sub, bench)
     for leaf in _leaves(parser):
-        if leaf.prog != "ttbot identify":  # identify writes a ball model; it flies none
+        if leaf.prog not in ("ttbot identify", "ttbot certs", "ttbot router"):  # those fly no ball
             leaf.add_argument(
                 "--ball-model",
                 default="",
