@@ -119,7 +119,7 @@ def test_only_the_planner_commands_the_arm(served):
     planner.send(plan_from(planner, target))
     assert wait_for(lambda: np.abs(planner.state().q - target).max() < 1e-4)
     time.sleep(0.3)
-    assert bridge.commands.counts.received == 1
+    assert bridge.commands_received == 1
     assert (planner.status.accepted, planner.status.rejected) == (1, 0)
 
 
@@ -144,10 +144,10 @@ def test_the_operators_estop_wins_and_only_the_operator_releases_it(served):
     perception.release_estop()
     time.sleep(0.3)
     assert planner.status.mode == "estop"
-    assert bridge.controls.counts.received == 1
+    assert bridge.controls_received == 1
     operator.release_estop()
     assert wait_for(lambda: planner.status.mode == "hold")
-    assert bridge.controls.counts.received == 2
+    assert bridge.controls_received == 2
 
 
 def test_sessions_without_a_certificate_of_the_ca_get_nowhere(served, deployment):
@@ -187,5 +187,5 @@ def test_sessions_without_a_certificate_of_the_ca_get_nowhere(served, deployment
         time.sleep(0.5)
     finally:
         peer.session.close()
-    assert bridge.commands.counts.received == 0 and bridge.controls.counts.received == 0
+    assert bridge.commands_received == 0 and bridge.controls_received == 0
     assert planner.status.mode == "hold"

@@ -180,6 +180,8 @@ class Bridge:
         self._now = self.world.t  # the bridge's clock [s] as the loop last stepped it, for the checker
         self._pending: queue.Queue[bytes] = queue.Queue(maxsize=self.config.max_pending_commands)
         self._verdicts: queue.Queue[ArmCommand | CheckedTrajectory | Rejection] = queue.Queue()
+        self.commands_received = 0  # payloads that reached this bridge on arm/command, good or bad [-]
+        self.controls_received = 0  # and on arm/control [-]
         self._subscribers = [
             bus.session.declare_subscriber(bus.key("command"), self._on_command),
             bus.session.declare_subscriber(bus.key("arm_control"), self._on_control),
@@ -193,6 +195,7 @@ class Bridge:
 
     def _on_command(self, sample: zenoh.Sample) -> None:
         """A Zenoh thread: queue a command's payload for the checker, or reject it at once (too big)."""
+        self.commands_received += 1
         size = len(sample.payload)
         if size > self.max_payload_bytes:
             why = f"command of {size} bytes, over the {self.max_payload_bytes} of max_samples samples"
@@ -212,6 +215,7 @@ class Bridge:
 
     def _on_control(self, sample: zenoh.Sample) -> None:
         """A Zenoh thread: decode a control for the loop (a malformed one is a rejection)."""
+        self.controls_received += 1
         try:
             self._verdicts.put(messages.decode(sample.payload.to_bytes(), ArmCommand))
         except DecodeError as exc:
