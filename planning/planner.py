@@ -11,7 +11,9 @@ One `plan` call:
    `replan_candidates`); for each, until one succeeds, the swing to it
    (`planning.stroke.StrokePlanner`: aim, IK, hit velocity, Ruckig swing, then the drivers' own
    safety layer, `robots.safety.SafetyLayer`, with `safety_margin_m` more around the arm);
-4. a `PlanResult`: the trajectory (None when every candidate failed) and its diagnostics.
+4. a `PlanResult`: the trajectory (None when every candidate failed) and its diagnostics, made once
+   from the `Stroke` found (or from the failures noted). The planner holds the running `Stroke`
+   itself (`active`): its hit time, pose and predicted ball decide steps 2 and 3 of the next call.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from numpy.typing import NDArray
 from planning.config import HitPlannerConfig
 from planning.hit_point import HitCandidate, candidate_at, candidates
 from planning.region import HittingRegion, hitting_region
-from planning.result import PlanDiagnostics, PlanResult
+from planning.result import STAGES, PlanDiagnostics, PlanResult, Stopwatch, Stroke
 from planning.stroke import StartState, StrokePlanner
 from prediction.types import BallPrediction
 from robots.spec import RobotSpec
@@ -78,7 +80,7 @@ class HitPlanner:
         self.region = region or hitting_region(spec, self.config.region)
         self.stroke = StrokePlanner(spec, self.config)
         self.ik, self.safety = self.stroke.ik, self.stroke.safety
-        self.active: PlanResult | None = None
+        self.active: Stroke | None = None  # the running plan
         self._robot_bounce_t: float | None = None  # the ball's bounce on the robot's half, once predicted
 
     def reset(self) -> None:
@@ -109,7 +111,7 @@ class HitPlanner:
         """When a new plan takes effect [s] and the commanded (q, dq, ddq) it must start from."""
         t = state.t + self.config.latency_s
         act = self.active
-        if act is not None and act.trajectory is not None and act.trajectory.t0 <= t <= act.trajectory.t_end:
+        if act is not None and act.trajectory.t0 <= t <= act.trajectory.t_end:
             q, dq, ddq = act.trajectory.sample(t)
             return StartState(t, q, dq, ddq)
         return StartState(t, np.array(state.q), np.array(state.dq), np.array(state.ddq))
@@ -135,39 +137,40 @@ class HitPlanner:
         start = self.start_state(state)
         act = self.active
         # the running plan, while its contact is still ahead
-        ahead = act if act is not None and act.ok and start.t < act.diagnostics.hit_t else None
-        if ahead is not None and ahead.diagnostics.hit_t <= start.t + self.config.commit_s:
+        ahead = act if act is not None and start.t < act.hit_t else None
+        if ahead is not None and ahead.hit_t <= start.t + self.config.commit_s:
             return self._unchanged(ahead, "committed", t_begin)
         if (
             ahead is not None
             and self._still_valid(ahead, prediction)
-            and not (bounced and ahead.diagnostics.hit_t >= prediction.bounce_t)  # past the second bounce
+            and not (bounced and ahead.hit_t >= prediction.bounce_t)  # past the second bounce
         ):
             return self._unchanged(ahead, "kept", t_begin)
-        diag = PlanDiagnostics(t_start=start.t)
-        timings = dict.fromkeys(("candidates", "precheck", "aim", "ik", "velocity", "motion", "check"), 0.0)
-        tic = time.perf_counter()
-        # a re-plan: a plan is running (before its contact, or in its follow-through and return)
-        replan = act is not None and act.trajectory is not None and start.t <= act.trajectory.t_end
-        cands, why = self._candidates(prediction, start, bounced, ahead, replan)
-        timings["candidates"] += time.perf_counter() - tic
-        result, over_budget = self._first_feasible(cands, prediction, target, start, diag, timings, t_begin)
-        diag.timings_ms = {k: 1e3 * v for k, v in timings.items()}
-        diag.timings_ms["total"] = 1e3 * (time.perf_counter() - t_begin)
-        if result is None:
-            diag.reason = why if not cands else f"no feasible swing for {len(diag.tried)} hit candidates"
+        watch = Stopwatch(*STAGES)
+        with watch("candidates"):
+            # a re-plan: a plan is running (before its contact, or in its follow-through and return)
+            replan = act is not None and start.t <= act.trajectory.t_end
+            cands, why = self._candidates(prediction, start, bounced, ahead, replan)
+        tried: list[str] = []
+        stroke, over_budget = self._first_feasible(cands, prediction, target, start, tried, watch, t_begin)
+        timings = {**watch.ms(), "total": 1e3 * (time.perf_counter() - t_begin)}
+        if stroke is None:
+            reason = why if not cands else f"no feasible swing for {len(tried)} hit candidates"
             if over_budget:
-                diag.reason += f" (stopped at the {self.config.time_budget_ms} ms budget)"
-            return PlanResult(None, diag)
-        self.active = result
-        return result
+                reason += f" (stopped at the {self.config.time_budget_ms} ms budget)"
+            return PlanResult(
+                None, PlanDiagnostics(reason=reason, t_start=start.t, tried=tried, timings_ms=timings)
+            )
+        self.active = stroke
+        notes = [stroke.note] if stroke.note else []
+        return PlanResult(stroke.trajectory, stroke.diagnostics("planned", tried + notes, timings))
 
     def _candidates(
         self,
         prediction: BallPrediction,
         start: StartState,
         bounced: bool,
-        ahead: PlanResult | None,
+        ahead: Stroke | None,
         replan: bool,
     ) -> tuple[list[HitCandidate], str]:
         """The hit candidates to try, best first, and why there are none. A re-plan first tries to keep
@@ -176,10 +179,7 @@ class HitPlanner:
         cfg = self.config
         cands, why = candidates(prediction, start.t, start.q, self.spec.dq_max, self.region, cfg.hit, bounced)
         if ahead is not None:
-            d = ahead.diagnostics
-            keep = candidate_at(
-                prediction, d.hit_t, start.t, np.array(d.q_hit), self.region, cfg.hit, bounced
-            )
+            keep = candidate_at(prediction, ahead.hit_t, start.t, ahead.pose.q, self.region, cfg.hit, bounced)
             if keep is not None:
                 cands = [keep] + [c for c in cands if abs(c.t - keep.t) >= cfg.hit.spacing_s]
         if replan:
@@ -188,40 +188,40 @@ class HitPlanner:
 
     def _first_feasible(
         self, cands: list[HitCandidate], prediction: BallPrediction, target: FloatArray, start: StartState,
-        diag: PlanDiagnostics, timings: dict[str, float], t_begin: float,
-    ) -> tuple[PlanResult | None, bool]:  # fmt: skip
-        """The plan of the first of `cands` that gives one (each failure noted in `diag.tried`), and
+        tried: list[str], watch: Stopwatch, t_begin: float,
+    ) -> tuple[Stroke | None, bool]:  # fmt: skip
+        """The stroke of the first of `cands` that gives one (each failure noted in `tried`), and
         whether the time budget stopped the search first."""
         budget = self.config.time_budget_ms
         for cand in cands:
             if budget is not None and 1e3 * (time.perf_counter() - t_begin) > budget:
                 return None, True
             try:
-                return self.stroke.plan(cand, prediction, target, start, diag, timings), False
+                return self.stroke.plan(cand, prediction, target, start, watch), False
             except TTBotError as exc:
-                diag.tried.append(f"t={cand.t:.3f}: {exc}")
+                tried.append(f"t={cand.t:.3f}: {exc}")
         return None, False
 
     @staticmethod
-    def _unchanged(act: PlanResult, reason: str, t_begin: float) -> PlanResult:
+    def _unchanged(act: Stroke, reason: str, t_begin: float) -> PlanResult:
         """The running plan again, its diagnostics' reason set to `reason` ("committed" or "kept")."""
-        d = PlanDiagnostics(**{**act.diagnostics.as_dict(), "reason": reason, "tried": []})
-        d.timings_ms = {"total": 1e3 * (time.perf_counter() - t_begin)}
-        return PlanResult(act.trajectory, d)
+        return PlanResult(
+            act.trajectory, act.diagnostics(reason, [], {"total": 1e3 * (time.perf_counter() - t_begin)})
+        )
 
-    def _still_valid(self, act: PlanResult, prediction: BallPrediction) -> bool:
+    def _still_valid(self, act: Stroke, prediction: BallPrediction) -> bool:
         """Whether the new prediction puts the ball, at the running plan's hit time, where that plan
         expects it: within `keep_within_m` [m] and `keep_within_mps` [m/s]. Then re-planning would
         change little, and the running plan is kept (reason "kept")."""
-        cfg, d = self.config, act.diagnostics
+        cfg = self.config
         if cfg.keep_within_m <= 0 or prediction.times.size < 2:
             return False
-        t = d.hit_t
+        t = act.hit_t
         if not prediction.times[0] <= t <= prediction.times[-1]:
             return False
         pos = np.array([np.interp(t, prediction.times, prediction.samples[:, k]) for k in range(3)])
         vel = np.array([np.interp(t, prediction.times, prediction.sample_vel[:, k]) for k in range(3)])
         return bool(
-            np.linalg.norm(pos - np.asarray(d.ball_pos)) <= cfg.keep_within_m
-            and np.linalg.norm(vel - np.asarray(d.ball_vel)) <= cfg.keep_within_mps
+            np.linalg.norm(pos - act.candidate.ball_pos) <= cfg.keep_within_m
+            and np.linalg.norm(vel - act.candidate.ball_vel) <= cfg.keep_within_mps
         )

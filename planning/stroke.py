@@ -17,14 +17,18 @@ d. the Ruckig swing to the hit state at the hit time, follow-through and return
 e. the trajectory, sampled, checked by the drivers' own safety layer (`robots.safety.SafetyLayer`,
    with `safety_margin_m` more around the arm; the IK and the layer share one
    `robots.kinematics.ArmKinematics`): a violation fails the candidate.
+
+It returns a frozen `Stroke` or raises the failure of the stage that stopped it (both in
+`planning.result`), typed so that the retries choose by type: `NotInTime` (a or b's quick test),
+`AimFailed` and `IKFailed` (b), `HitVelocityUnreachable` (c), `planning.motion.TooSlow` (d),
+`SafetyRejected` (e).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import time
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,9 +36,17 @@ from numpy.typing import NDArray
 from planning.config import HitPlannerConfig
 from planning.hit_point import CONTACT_OFFSET_M, HitCandidate
 from planning.ik import PoseSolution, RacketIK, VelocitySolution
-from planning.motion import TooSlow, fastest_s, hit_acceleration, swing
+from planning.motion import Swing, TooSlow, fastest_s, hit_acceleration, swing
 from planning.racket import RacketModel, RacketState, aim
-from planning.result import PlanDiagnostics, PlanResult
+from planning.result import (
+    AimFailed,
+    HitVelocityUnreachable,
+    IKFailed,
+    NotInTime,
+    SafetyRejected,
+    Stopwatch,
+    Stroke,
+)
 from prediction.physics import DEFAULT, PhysicsConfig
 from prediction.single import bounce_one
 from prediction.table import NET_HEIGHT_M
@@ -42,7 +54,6 @@ from prediction.types import BallPrediction
 from robots.kinematics import ArmKinematics
 from robots.safety import SafetyLayer
 from robots.spec import RobotSpec
-from robots.trajectory import JointTrajectory
 from ttbot.errors import PlanningError, SafetyViolation
 
 FloatArray = NDArray[np.float64]
@@ -61,6 +72,28 @@ def spin_at(prediction: BallPrediction, t: float, cfg: PhysicsConfig = DEFAULT) 
         w2 = np.array(bounce_one([*np.asarray(v).tolist(), *w.tolist()], cfg)[3:])
         return w2 * math.exp(-cfg.k_spin_decay * (t - bt))
     return w * math.exp(-cfg.k_spin_decay * max(t - s.t, 0.0))
+
+
+class _Task(NamedTuple):
+    """One candidate's attempt: the candidate, the ball's spin at contact [rad/s], the target (x, y)
+    [m], the start state, whether the arm starts at rest, and the IK seeds (the pose found goes first)."""
+
+    cand: HitCandidate
+    w_in: FloatArray
+    target: FloatArray
+    start: StartState
+    at_rest: bool
+    seeds: list[FloatArray]
+
+
+class _Found(NamedTuple):
+    """What one return model gave: racket state, pose, hit velocity, swing, acceleration share at contact."""
+
+    racket: RacketState
+    pose: PoseSolution
+    velocity: VelocitySolution
+    swing: Swing
+    accel: float
 
 
 class StartState(NamedTuple):
@@ -107,68 +140,68 @@ class StrokePlanner:
 
     def plan(
         self, cand: HitCandidate, prediction: BallPrediction, target: FloatArray, start: StartState,
-        diag: PlanDiagnostics, timings: dict[str, float],
-    ) -> PlanResult:  # fmt: skip
-        """The plan for `cand` (the module docstring), its diagnostics in `diag` and the time of each
-        stage [s] added to `timings`; `TTBotError` (a `PlanningError`, or Ruckig's or the IK's) says
+        watch: Stopwatch,
+    ) -> Stroke:  # fmt: skip
+        """The stroke for `cand` (the module docstring), each stage's time added to `watch`; a
+        `TTBotError` (a typed `PlanningError` of the stage that failed, or Ruckig's or the IK's) says
         why there is none."""
         cfg = self.config
         at_rest = bool(np.all(np.abs(start.dq) <= 0.05 * self.spec.dq_max))
-        self._precheck(cand, start, at_rest, timings)
+        self._precheck(cand, start, at_rest, watch)
         w_in = spin_at(prediction, cand.t, cfg.physics)
-        seeds = self._seeds(cand, start, at_rest)
+        task = _Task(cand, w_in, target, start, at_rest, self._seeds(cand, start, at_rest))
         # the swing as configured; when it is a little too slow, again still accelerating at contact by
-        # more of the limit (`_stroke`); when still too slow, or the racket too fast, a higher, slower
+        # more of the limit (`_swing`); when still too slow, or the racket too fast, a higher, slower
         # return (less racket speed, so less joint speed to reach), if configured
         accels, models = self._accels, self._models
         for k, model in enumerate(models):
             tries = accels if k == 0 else accels[-1:]  # a raised return at the fastest swing
             try:
-                rs, pose, vel, sw, accel = self._stroke(
-                    cand, w_in, target, start, seeds, at_rest, model, tries, timings
-                )
+                found = self._stroke(task, model, tries, watch)
                 break
-            except PlanningError as exc:
+            except (TooSlow, HitVelocityUnreachable) as exc:
                 near = isinstance(exc, TooSlow) and exc.fastest_s <= 1.25 * exc.available_s
-                if k + 1 == len(models) or not (near or str(exc).startswith("hit velocity")):
+                if k + 1 == len(models) or not (near or isinstance(exc, HitVelocityUnreachable)):
                     raise
+        note = ""
         if k > 0:
-            diag.tried.append(
-                f"t={cand.t:.3f}: the return was raised to {model.net_margin_m:.2f} m over the net"
-            )
-        elif accel != accels[0]:
-            diag.tried.append(
-                f"t={cand.t:.3f}: the swing still accelerates at contact ({accel:.2f} of the limit)"
-            )
-        tic = time.perf_counter()
-        traj = sw.trajectory(self.spec.joint_names, cfg.sample_dt_s)
-        timings["motion"] += time.perf_counter() - tic
-        tic = time.perf_counter()
-        try:
-            self.safety.check(traj)
-        except SafetyViolation as exc:
-            raise PlanningError(f"safety layer: {exc.reason}") from exc
-        timings["check"] += time.perf_counter() - tic
-        return self._result(cand, w_in, rs, pose, vel, start.t + sw.hit_s, traj, diag)
+            note = f"t={cand.t:.3f}: the return was raised to {model.net_margin_m:.2f} m over the net"
+        elif found.accel != accels[0]:
+            note = f"t={cand.t:.3f}: the swing still accelerates at contact ({found.accel:.2f} of the limit)"
+        with watch("motion"):
+            traj = found.swing.trajectory(self.spec.joint_names, cfg.sample_dt_s)
+        with watch("check"):
+            try:
+                self.safety.check(traj)
+            except SafetyViolation as exc:
+                raise SafetyRejected(f"safety layer: {exc.reason}") from exc
+        return Stroke(
+            candidate=cand,
+            spin_in=w_in,
+            racket=found.racket,
+            pose=found.pose,
+            velocity=found.velocity,
+            t_start=start.t,
+            hit_t=start.t + found.swing.hit_s,
+            trajectory=traj,
+            note=note,
+        )
 
-    def _precheck(
-        self, cand: HitCandidate, start: StartState, at_rest: bool, timings: dict[str, float]
-    ) -> None:
+    def _precheck(self, cand: HitCandidate, start: StartState, at_rest: bool, watch: Stopwatch) -> None:
         """A cheap first test (20 us of Ruckig): from rest, the fastest motion to rest at the region
         cell's seed must fit the time to the hit (`precheck_factor` allows for a swing that arrives
         moving, which may be quicker). Skipped mid-swing (stopping is what takes time then) and when
         the candidate's own travel estimate leaves a clear margin; `_stroke` tests the hit pose too."""
         cfg = self.config
-        tic = time.perf_counter()
-        sure = cand.slack_s > 0.1 * (cand.t - start.t)
-        fastest = (
-            fastest_s(self.spec, start.q, start.dq, start.ddq, cand.seed, cfg.limit_fraction)
-            if at_rest and not sure
-            else 0.0
-        )
-        timings["precheck"] += time.perf_counter() - tic
+        with watch("precheck"):
+            sure = cand.slack_s > 0.1 * (cand.t - start.t)
+            fastest = (
+                fastest_s(self.spec, start.q, start.dq, start.ddq, cand.seed, cfg.limit_fraction)
+                if at_rest and not sure
+                else 0.0
+            )
         if fastest > cfg.precheck_factor * (cand.t - start.t):
-            raise PlanningError(
+            raise NotInTime(
                 f"too slow: reaching even the region's seed takes {fastest:.3f} s, the hit is in "
                 f"{cand.t - start.t:.3f} s"
             )
@@ -185,80 +218,73 @@ class StrokePlanner:
             seeds.insert(0, last[1])
         return seeds
 
-    def _stroke(
-        self, cand: HitCandidate, w_in: FloatArray, target: FloatArray, start: StartState,
-        seeds: list[FloatArray], at_rest: bool, model: RacketModel, accels: list[float],
-        timings: dict[str, float],
-    ) -> tuple[RacketState, PoseSolution, VelocitySolution, Any, float]:  # fmt: skip
-        """Racket state, pose, hit velocity, swing and its hit acceleration fraction for one candidate
-        and one return model.
-
-        The aim and the pose (`_aim_and_pose`), from rest the quick test that the pose can be reached
-        in time, the hit velocity, and the swing (`_swing`)."""
-        cfg, t0 = self.config, start.t
-        rs, racket_pos, pose = self._aim_and_pose(cand, w_in, target, seeds, model, timings)
-        tic = time.perf_counter()
-        fastest = (
-            fastest_s(self.spec, start.q, start.dq, start.ddq, pose.q, cfg.limit_fraction) if at_rest else 0.0
-        )
-        timings["precheck"] += time.perf_counter() - tic
-        if fastest > cfg.precheck_factor * (cand.t - t0):
-            raise PlanningError(
-                f"too slow: reaching the hit pose at rest takes {fastest:.3f} s, the hit is in "
-                f"{cand.t - t0:.3f} s"
+    def _stroke(self, task: _Task, model: RacketModel, accels: list[float], watch: Stopwatch) -> _Found:
+        """Racket state, pose, hit velocity and swing for one candidate and one return model: the aim
+        and the pose (`_aim_and_pose`), from rest the quick test that the pose can be reached in time,
+        the hit velocity, and the swing (`_swing`)."""
+        cfg, cand, start = self.config, task.cand, task.start
+        rs, racket_pos, pose = self._aim_and_pose(task, model, watch)
+        with watch("precheck"):
+            fastest = (
+                fastest_s(self.spec, start.q, start.dq, start.ddq, pose.q, cfg.limit_fraction)
+                if task.at_rest
+                else 0.0
             )
-
-        tic = time.perf_counter()
-        vel = self.ik.solve_velocity(pose.q, rs.velocity, (pose.q - start.q) / max(cand.t - t0, 1e-3))
-        timings["velocity"] += time.perf_counter() - tic
+        if fastest > cfg.precheck_factor * (cand.t - start.t):
+            raise NotInTime(
+                f"too slow: reaching the hit pose at rest takes {fastest:.3f} s, the hit is in "
+                f"{cand.t - start.t:.3f} s"
+            )
+        with watch("velocity"):
+            vel = self.ik.solve_velocity(
+                pose.q, rs.velocity, (pose.q - start.q) / max(cand.t - start.t, 1e-3)
+            )
         if not vel.ok:
-            raise PlanningError(
+            raise HitVelocityUnreachable(
                 f"hit velocity: racket speed {np.linalg.norm(rs.velocity):.2f} m/s not reachable within "
                 f"the speed limits (error {vel.velocity_error_mps:.3f} m/s)"
             )
-        sw, accel = self._swing(cand, start, pose.q, vel.dq, accels, timings)
-        self._aim_warm[model.net_margin_m] = (rs.virtual_aim - self._nominal(target, model), rs.jacobian)
+        sw, accel = self._swing(cand, start, pose.q, vel.dq, accels, watch)
+        self._aim_warm[model.net_margin_m] = (rs.virtual_aim - self._nominal(task.target, model), rs.jacobian)
         self._last_q_hit = (racket_pos.copy(), pose.q.copy())
-        return rs, pose, vel, sw, accel
+        return _Found(rs, pose, vel, sw, accel)
 
     def _aim_and_pose(
-        self, cand: HitCandidate, w_in: FloatArray, target: FloatArray, seeds: list[FloatArray],
-        model: RacketModel, timings: dict[str, float],
-    ) -> tuple[RacketState, FloatArray, PoseSolution]:  # fmt: skip
+        self, task: _Task, model: RacketModel, watch: Stopwatch
+    ) -> tuple[RacketState, FloatArray, PoseSolution]:
         """The racket state for the return (warm-started from the last solve), the racket centre [m]
-        and the pose (from each of `seeds` until one reaches it; the pose found is put first in
-        `seeds`, for a next try with another model)."""
-        cfg = self.config
-        guess, jac = self._aim_start(target, model)
-        tic = time.perf_counter()
-        rs = aim(cand.ball_pos, cand.ball_vel, w_in, target, model, cfg.physics, guess, jac)
-        timings["aim"] += time.perf_counter() - tic
-
-        tic = time.perf_counter()
-        racket_pos = cand.ball_pos - CONTACT_OFFSET_M * rs.normal
-        for seed in seeds:
-            pose = self.ik.solve_pose(racket_pos, rs.normal, seed)
-            if pose.reached:
-                break
-        timings["ik"] += time.perf_counter() - tic
+        and the pose (from each of the task's seeds until one reaches it; the pose found is put first
+        among them, for a next try with another model)."""
+        cfg, cand = self.config, task.cand
+        guess, jac = self._aim_start(task.target, model)
+        with watch("aim"):
+            try:
+                rs = aim(cand.ball_pos, cand.ball_vel, task.w_in, task.target, model, cfg.physics, guess, jac)
+            except PlanningError as exc:
+                raise AimFailed(str(exc)) from exc
+        with watch("ik"):
+            racket_pos = cand.ball_pos - CONTACT_OFFSET_M * rs.normal
+            for seed in task.seeds:
+                pose = self.ik.solve_pose(racket_pos, rs.normal, seed)
+                if pose.reached:
+                    break
         if not pose.reached:
-            raise PlanningError(
+            raise IKFailed(
                 f"IK: racket pose not reached (error {pose.position_error_m:.3f} m, "
                 f"{pose.normal_error_rad:.3f} rad)"
             )
-        seeds.insert(0, pose.q)
+        task.seeds.insert(0, pose.q)
         return rs, racket_pos, pose
 
     def _swing(
         self, cand: HitCandidate, start: StartState, q_hit: FloatArray, dq_hit: FloatArray,
-        accels: list[float], timings: dict[str, float],
-    ) -> tuple[Any, float]:  # fmt: skip
+        accels: list[float], watch: Stopwatch,
+    ) -> tuple[Swing, float]:  # fmt: skip
         """The Ruckig swing to the hit state at the candidate's time with the first of `accels` (shares
         of the acceleration limit at contact) with which it is in time, and that share; a swing a
         little too slow (within 25 %) is tried with the next."""
         cfg, t0 = self.config, start.t
-        tic = time.perf_counter()
-        try:
+        with watch("motion"):
             for j, accel in enumerate(accels):
                 ddq_hit = hit_acceleration(self.spec, dq_hit, accel, cfg.limit_fraction)
                 try:
@@ -270,8 +296,6 @@ class StrokePlanner:
                 except TooSlow as exc:
                     if j + 1 == len(accels) or exc.fastest_s > 1.25 * exc.available_s:
                         raise
-        finally:
-            timings["motion"] += time.perf_counter() - tic
         return sw, accel
 
     def _nominal(self, target: FloatArray, model: RacketModel) -> FloatArray:
@@ -285,25 +309,3 @@ class StrokePlanner:
         nominal = self._nominal(target, model)
         warm = self._aim_warm.get(model.net_margin_m)
         return (nominal, None) if warm is None else (nominal + warm[0], warm[1])
-
-    @staticmethod
-    def _result(
-        cand: HitCandidate, w_in: FloatArray, rs: RacketState, pose: PoseSolution, vel: VelocitySolution,
-        hit_t: float, traj: JointTrajectory, diag: PlanDiagnostics,
-    ) -> PlanResult:  # fmt: skip
-        """The plan: `traj`, and `diag` filled in with the hit at `hit_t` [s]."""
-        diag.ok, diag.reason = True, "planned"
-        diag.hit_t = hit_t
-        diag.ball_pos, diag.ball_vel, diag.ball_spin = (
-            cand.ball_pos.tolist(),
-            cand.ball_vel.tolist(),
-            w_in.tolist(),
-        )
-        diag.racket_pos = (cand.ball_pos - CONTACT_OFFSET_M * rs.normal).tolist()
-        diag.racket_normal, diag.racket_vel = rs.normal.tolist(), rs.velocity.tolist()
-        diag.ball_vel_out, diag.landing = rs.ball_vel_out.tolist(), rs.landing.tolist()
-        diag.net_clearance_m = rs.net_clearance_m
-        diag.q_hit, diag.dq_hit = pose.q.tolist(), vel.dq.tolist()
-        diag.score, diag.score_terms = cand.score, dict(cand.terms)
-        diag.ik_iterations, diag.aim_iterations = pose.iterations, rs.iterations
-        return PlanResult(traj, diag)

@@ -14,8 +14,9 @@ import robots
 from planning.config import HitPlannerConfig
 from planning.hit_point import candidates
 from planning.keep_out import table_keep_out
+from planning.motion import TooSlow
 from planning.region import hitting_region
-from planning.result import PlanDiagnostics
+from planning.result import STAGES, NotInTime, SafetyRejected, Stopwatch
 from planning.stroke import StartState, StrokePlanner, spin_at
 from prediction.physics import DEFAULT
 from robots.safety import KeepOutBox, SafetyConfig, SafetyLayer
@@ -38,35 +39,34 @@ def case():  # noqa: ANN201
 
 def _plan(config: HitPlannerConfig, case):  # noqa: ANN001, ANN202
     pred, cand = case
-    timings = dict.fromkeys(("precheck", "aim", "ik", "velocity", "motion", "check"), 0.0)
-    diag = PlanDiagnostics(t_start=0.0)
-    return StrokePlanner(SPEC, config).plan(cand, pred, TARGET, REST, diag, timings), timings
+    watch = Stopwatch(*STAGES)
+    return StrokePlanner(SPEC, config).plan(cand, pred, TARGET, REST, watch), watch.seconds
 
 
 def test_a_candidate_gives_a_swing_through_its_hit_state_that_passes_the_margin(case) -> None:  # noqa: ANN001
     """The swing reaches the planned hit state at the candidate's time, and passes the safety layer
     with the planner's margin around the arm (so the drivers' layer, without it, accepts it too)."""
     cfg = HitPlannerConfig()
-    res, timings = _plan(cfg, case)
-    d, traj = res.diagnostics, res.trajectory
-    assert res.ok and d.reason == "planned" and d.hit_t == pytest.approx(case[1].t)
-    q, dq, _ = traj.sample(d.hit_t)
-    np.testing.assert_allclose(q, d.q_hit, atol=1e-6)
-    np.testing.assert_allclose(dq, d.dq_hit, atol=1e-6)
+    stroke, timings = _plan(cfg, case)
+    traj = stroke.trajectory
+    assert stroke.hit_t == pytest.approx(case[1].t) and stroke.note == ""
+    q, dq, _ = traj.sample(stroke.hit_t)
+    np.testing.assert_allclose(q, stroke.pose.q, atol=1e-6)
+    np.testing.assert_allclose(dq, stroke.velocity.dq, atol=1e-6)
     SafetyLayer(SPEC, cfg.safety, margin_m=cfg.safety_margin_m).check(traj)
     assert all(timings[k] > 0 for k in ("aim", "ik", "velocity", "motion", "check"))
 
 
-def test_a_keep_out_box_on_the_way_fails_the_candidate_as_a_planning_error(case) -> None:  # noqa: ANN001
+def test_a_keep_out_box_on_the_way_fails_the_candidate_as_a_safety_rejection(case) -> None:  # noqa: ANN001
     """A keep-out box around the racket's path early in the approach makes the safety layer reject
     the swing, and the stroke reports it as a planning failure naming the zone."""
-    res, _ = _plan(HitPlannerConfig(), case)
-    traj = res.trajectory
-    q_early = traj.positions(np.array([traj.t0 + 0.3 * (res.diagnostics.hit_t - traj.t0)]))
+    stroke, _ = _plan(HitPlannerConfig(), case)
+    traj = stroke.trajectory
+    q_early = traj.positions(np.array([traj.t0 + 0.3 * (stroke.hit_t - traj.t0)]))
     centre = StrokePlanner(SPEC, HitPlannerConfig()).kinematics.racket_pose(q_early[0])[0]
     box = KeepOutBox(name="camera", lo=tuple(centre - 0.03), hi=tuple(centre + 0.03))
     blocked = HitPlannerConfig(safety=SafetyConfig(keep_out=(*table_keep_out(), box)))
-    with pytest.raises(PlanningError, match="safety layer: keep-out: .* enters the camera zone"):
+    with pytest.raises(SafetyRejected, match="safety layer: keep-out: .* enters the camera zone"):
         _plan(blocked, case)
 
 
@@ -103,3 +103,14 @@ def test_the_check_grows_the_arm_by_the_configured_margin(case) -> None:  # noqa
     np.testing.assert_array_equal(ok.trajectory.q, traj.q)
     with pytest.raises(PlanningError, match="safety layer: keep-out"):
         _plan(HitPlannerConfig(safety=safety, safety_margin_m=least + 1e-3), case)
+
+
+def test_failures_are_typed_by_the_stage_that_stopped_them(case) -> None:  # noqa: ANN001
+    """A hit 60 ms away, from rest, is refused as out of time: by the quick test (`NotInTime`) or by
+    Ruckig (`TooSlow`), planning failures the planner's retries tell apart by type (a keep-out box on
+    the path is a `SafetyRejected`, above)."""
+    pred, cand = case
+    soon = dataclasses.replace(cand, t=0.06, slack_s=0.0)
+    with pytest.raises((NotInTime, TooSlow)) as info:
+        StrokePlanner(SPEC, HitPlannerConfig()).plan(soon, pred, TARGET, REST, Stopwatch())
+    assert isinstance(info.value, PlanningError) and "too slow" in str(info.value)
