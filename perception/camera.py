@@ -24,18 +24,17 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from ttbot.arrays import frozen_array
 from ttbot.errors import ConfigError, InputError
 
 FloatArray = NDArray[np.float64]
 
 
 def _ro(a: object, shape: tuple[int, ...], name: str) -> FloatArray:
-    arr = np.array(a, dtype=np.float64, copy=True)
+    arr = np.asarray(a, dtype=np.float64)
     if arr.size != int(np.prod(shape)) or not np.all(np.isfinite(arr)):
         raise ConfigError(f"Camera.{name} = {a!r}: must be {shape} finite numbers")
-    arr = arr.reshape(shape)
-    arr.setflags(write=False)
-    return arr
+    return frozen_array(arr, shape)
 
 
 @dataclass(frozen=True, kw_only=True)

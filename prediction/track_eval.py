@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from prediction.lstm import DualLSTM
 from prediction.predictor import Predictor, PredictorConfig, load_networks
 from prediction.recorded import first_bounce_bottom, json_lines
+from ttbot.arrays import frozen_array
 from ttbot.errors import InputError
 
 FloatArray = NDArray[np.float64]
@@ -40,14 +41,6 @@ MODES = ("physics", "hybrid")
 PHASES = ("before_bounce", "across_bounce", "after_bounce")
 FIRST_QUERY = 8  # the first observation (1-based) after which the modes predict
 BOUNCE_MAX_Z_M = 0.06  # a recorded bounce is a local minimum of z below this height [m]
-
-
-def _ro(a: object, shape: tuple[int, ...] | None = None) -> FloatArray:
-    arr = np.array(a, dtype=np.float64, copy=True)
-    if shape is not None:
-        arr = arr.reshape(shape)
-    arr.setflags(write=False)
-    return arr
 
 
 @dataclass(frozen=True)
@@ -67,10 +60,10 @@ class RecordedTrack:
     source_line: int
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "t", _ro(self.t, (-1,)))
-        object.__setattr__(self, "pos", _ro(self.pos, (-1, 3)))
+        object.__setattr__(self, "t", frozen_array(self.t, (-1,)))
+        object.__setattr__(self, "pos", frozen_array(self.pos, (-1, 3)))
         if self.spin is not None:
-            object.__setattr__(self, "spin", _ro(self.spin, (3,)))
+            object.__setattr__(self, "spin", frozen_array(self.spin, (3,)))
 
     def position_at(self, t: float) -> FloatArray:
         """The recorded centre at time `t` [s] [m] (3,), linear between samples, held at the ends."""

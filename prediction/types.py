@@ -10,13 +10,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ttbot.arrays import frozen_array
+
 FloatArray = NDArray[np.float64]
-
-
-def _ro(a: object) -> FloatArray:
-    arr = np.array(a, dtype=np.float64, copy=True)
-    arr.setflags(write=False)
-    return arr
 
 
 @dataclass(frozen=True)
@@ -30,7 +26,7 @@ class BallState:
 
     def __post_init__(self) -> None:
         for name in ("pos", "vel", "spin"):
-            object.__setattr__(self, name, _ro(getattr(self, name)).reshape(3))
+            object.__setattr__(self, name, frozen_array(getattr(self, name), (3,)))
 
 
 @dataclass(frozen=True)
@@ -71,4 +67,4 @@ class BallPrediction:
 
     def __post_init__(self) -> None:
         for name in ("cov", "times", "samples", "sample_vel", "bounce_pos", "crossing_pos"):
-            object.__setattr__(self, name, _ro(getattr(self, name)))
+            object.__setattr__(self, name, frozen_array(getattr(self, name)))

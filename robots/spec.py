@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 
 from robots.descriptions import DESCRIPTIONS_DIR
 from robots.kinematics import urdf_limits
+from ttbot.arrays import frozen_array
 from ttbot.errors import RobotError
 
 FloatArray = NDArray[np.float64]
@@ -60,10 +61,9 @@ RACKET_FRAME = "racket_center"
 
 
 def _ro(a: Any, shape: tuple[int, ...], name: str) -> FloatArray:
-    arr = np.array(a, dtype=np.float64, copy=True)
+    arr = frozen_array(a)
     if arr.shape != shape or not np.all(np.isfinite(arr)):
         raise RobotError(f"RobotSpec.{name}: expected a finite array of shape {shape}, got {arr.shape}")
-    arr.setflags(write=False)
     return arr
 
 

@@ -28,6 +28,7 @@ from typing import Any, NamedTuple, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from ttbot.arrays import frozen_array
 from ttbot.errors import RobotError
 
 FloatArray = NDArray[np.float64]
@@ -50,10 +51,9 @@ def hermite_rate(u: Any, h: Any, p0: Value, v0: Value, p1: Value, v1: Value) -> 
 
 
 def _frozen(a: object, shape: tuple[int, ...] | None = None, name: str = "array") -> FloatArray:
-    arr = np.array(a, dtype=np.float64, copy=True)
+    arr = frozen_array(a)
     if shape is not None and arr.shape != shape:
         raise RobotError(f"{name} has shape {arr.shape}, expected {shape}")
-    arr.setflags(write=False)
     return arr
 
 

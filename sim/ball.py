@@ -8,13 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ttbot.arrays import frozen_array
+
 FloatArray = NDArray[np.float64]
-
-
-def _ro(a: object, n: int) -> FloatArray:
-    arr = np.array(a, dtype=np.float64, copy=True).reshape(n)
-    arr.setflags(write=False)
-    return arr
 
 
 @dataclass(frozen=True)
@@ -34,11 +30,11 @@ class Ball:
     spin_type: str = "file"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "pos", _ro(self.pos, 3))
-        object.__setattr__(self, "vel", _ro(self.vel, 3))
-        object.__setattr__(self, "spin", _ro(self.spin, 3))
+        object.__setattr__(self, "pos", frozen_array(self.pos, (3,)))
+        object.__setattr__(self, "vel", frozen_array(self.vel, (3,)))
+        object.__setattr__(self, "spin", frozen_array(self.spin, (3,)))
         if self.target is not None:
-            object.__setattr__(self, "target", _ro(self.target, 2))
+            object.__setattr__(self, "target", frozen_array(self.target, (2,)))
 
     @property
     def speed(self) -> float:
