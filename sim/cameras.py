@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from perception.rig import Rig
-from sim.drawn import Distractor, add_noise, draw_background, draw_ball, random_distractor
+from sim.drawn import Distractor, Noise, add_noise, draw_background, draw_ball, random_distractor
 from ttbot.config import check, check_range
 from ttbot.errors import ConfigError, InputError
 
@@ -96,7 +96,7 @@ class SyntheticCameras:
         self.rng = np.random.default_rng(seed)
         self._backgrounds: dict[str, Image] = {}
         self._distractors: dict[str, Distractor] = {}
-        self._noise: list[NDArray[np.int16]] = []
+        self._noise: list[Noise] = []
         self._renderer = None
         if mode == "drawn":
             self.new_scene()
@@ -118,7 +118,8 @@ class SyntheticCameras:
         if cfg.noise_sigma > 0:  # one bank for all cameras, as large as the largest; each frame crops it
             shape = (max(c.height for c in self.rig.cameras), max(c.width for c in self.rig.cameras), 3)
             self._noise = [
-                np.round(self.rng.normal(0, cfg.noise_sigma, size=shape)).astype(np.int16) for _ in range(4)
+                Noise.of(np.round(self.rng.normal(0, cfg.noise_sigma, size=shape)).astype(np.int16))
+                for _ in range(4)
             ]
 
     def backgrounds(self) -> dict[str, Image]:

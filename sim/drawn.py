@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -188,8 +189,22 @@ def draw_ball(
     return True
 
 
-def add_noise(img: Image, noise_bank: list[NDArray[np.int16]], rng: np.random.Generator) -> Image:
-    """`img` plus (the top-left crop of) one of the precomputed zero-mean noise images (a new array)."""
+class Noise(NamedTuple):
+    """A zero-mean noise image n split into its positive and negative parts, uint8 (up - down = n),
+    so that adding it saturates in OpenCV's uint8 arithmetic (a tenth of numpy's int16 round trip)."""
+
+    up: Image
+    down: Image
+
+    @staticmethod
+    def of(noise: NDArray[np.int16]) -> Noise:
+        return Noise(np.clip(noise, 0, 255).astype(np.uint8), np.clip(-noise, 0, 255).astype(np.uint8))
+
+
+def add_noise(img: Image, noise_bank: list[Noise], rng: np.random.Generator) -> Image:
+    """`img` plus (the top-left crop of) one of the precomputed zero-mean noise images, clipped to
+    0-255 (a new array): clip(img + n) = (img + up) - down, each step saturating, since at each pixel
+    one of up and down is 0."""
     h, w = img.shape[:2]
-    noise = noise_bank[int(rng.integers(len(noise_bank)))][:h, :w]
-    return np.clip(img.astype(np.int16) + noise, 0, 255).astype(np.uint8)
+    noise = noise_bank[int(rng.integers(len(noise_bank)))]
+    return np.asarray(cv2.subtract(cv2.add(img, noise.up[:h, :w]), noise.down[:h, :w]), dtype=np.uint8)

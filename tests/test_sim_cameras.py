@@ -10,6 +10,7 @@ from perception.camera import Camera
 from perception.detector import BallDetector, DetectorConfig
 from perception.rig import Rig, load_rig
 from sim.cameras import SyntheticCameraConfig, SyntheticCameras
+from sim.drawn import Noise, add_noise
 from ttbot.errors import ConfigError, InputError
 
 RIG = load_rig()
@@ -139,3 +140,15 @@ def test_rendered_frames_show_the_simulation_pose_without_touching_it():
     found = BallDetector(DetectorConfig(use_background=False)).detect(frames["left"])
     uv = RIG.camera("left").project(X)[0]
     assert found and np.hypot(found[0].u - uv[0], found[0].v - uv[1]) < 0.3
+
+
+def test_noise_is_added_with_saturation_as_in_integer_arithmetic():
+    """The uint8 split of a noise image adds exactly clip(img + n, 0, 255), the dark and bright ends
+    included, on a crop of a bank larger than the frame."""
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 256, size=(48, 64, 3)).astype(np.uint8)
+    img[0, :5] = 0
+    img[1, :5] = 255
+    noise = np.round(rng.normal(0, 40, size=(60, 80, 3))).astype(np.int16)
+    want = np.clip(img.astype(np.int16) + noise[:48, :64], 0, 255).astype(np.uint8)
+    np.testing.assert_array_equal(add_noise(img, [Noise.of(noise)], rng), want)
