@@ -1,16 +1,19 @@
-"""What every node shares: its configuration, the lockstep loop, readiness and shutdown."""
+"""What every node shares: its configuration, the lockstep loop, readiness, heartbeats and shutdown."""
 
 from __future__ import annotations
 
 import json
 import logging
 import threading
+import time
+from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from ttbot.errors import ConfigError, TransportError
-from ttbot.messages import Ack, Heartbeat, TrialInfo
+from ttbot.errors import ConfigError, TransportError, TTBotError
+from ttbot.messages import Ack, TrialInfo
+from ttbot.nodes.liveness import FAILED, WAIT_SLICE_S, Beat
 from ttbot.transport import Bus, Latest, Queue
 
 log = logging.getLogger("ttbot.nodes")
@@ -20,7 +23,7 @@ NODE_NAMES = ("perception", "predictor", "planner")
 
 @dataclass(frozen=True, kw_only=True)
 class NodeConfig:
-    """Settings every node reads (written as JSON for nodes in other processes).
+    """Settings every node reads (handed as JSON to nodes in other processes, `ttbot run --node-config`).
 
     Attributes:
         prefix: key-expression prefix.
@@ -43,17 +46,30 @@ class NodeConfig:
     timeout_s: float = 30.0
     free: bool = False
 
-    def to_file(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(asdict(self)))
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+    @classmethod
+    def from_json(cls, text: str, source: str) -> NodeConfig:
+        """The config in JSON `text`; `ConfigError` naming `source` (a file, "stdin") if it is not one."""
+        try:
+            data = json.loads(text)
+            data["target"] = tuple(data["target"])
+            return cls(**data)
+        except (ValueError, TypeError, KeyError) as exc:
+            raise ConfigError(f"{source}: not a node config: {exc}") from exc
 
     @classmethod
     def from_file(cls, path: str | Path) -> NodeConfig:
         try:
-            data = json.loads(Path(path).read_text())
-            data["target"] = tuple(data["target"])
-            return cls(**data)
-        except (OSError, ValueError, TypeError, KeyError) as exc:
+            text = Path(path).read_text()
+        except OSError as exc:
             raise ConfigError(f"{path}: not a node config: {exc}") from exc
+        return cls.from_json(text, str(path))
+
+
+class NodeStopped(TTBotError):
+    """The node was asked to stop while it waited for an upstream message (not a failure)."""
 
 
 class LockstepNode:
@@ -61,6 +77,11 @@ class LockstepNode:
 
     Subclasses set `name`, declare their subscriptions in `__init__` (before `ready()`) and implement
     `step(upstream) -> bool` (True when they published a result for that frame).
+
+    While it runs, the node heartbeats (`ttbot.nodes.liveness`). A message it cannot handle (a corrupt
+    image, a prediction too short to plan on) does not end a free-running node: it is dropped, counted in
+    `dropped` by the kind of error (shown in the heartbeat) and logged once per kind. In lockstep a failed
+    step ends the node, after a `failed: <why>` heartbeat that lets the simulator name it and say why.
     """
 
     name = "node"
@@ -68,8 +89,13 @@ class LockstepNode:
     def __init__(self, bus: Bus, config: NodeConfig) -> None:
         self.bus, self.config = bus, config
         self.ack_pub = bus.publisher(f"ack/{self.name}")
+        self.beat = Beat(bus, self.name)
         self.trial = -1
         self.errors = 0
+        self.dropped: Counter[str] = Counter()  # free-running: messages dropped, by kind of error
+        self.status = "alive"  # the heartbeat's text (set by this node's thread, read by the heartbeat's)
+        self.t = 0.0  # time of the newest message handled [s]
+        self._stop = threading.Event()
         # free-running inputs (observations, predictions) carry no trial number: the newest TrialInfo
         # says which ball is in play (a real rig without one stays in trial 0)
         self.trial_info: TrialInfo | None = None
@@ -86,13 +112,21 @@ class LockstepNode:
 
     def ready(self) -> None:
         """Announce the node (its subscriptions are declared)."""
-        self.bus.publisher("heartbeat").put(Heartbeat(t=0.0, node=self.name, seq=0, status="ready"))
+        self.beat.put("ready")
 
     def wait(self, q: Queue[Any], what: str) -> Any:
-        msg = q.get(timeout=self.config.timeout_s)
-        if msg is None:
-            raise TransportError(f"{self.name}: no {what} within {self.config.timeout_s} s (lockstep broken)")
-        return msg
+        """The next message of `q` (lockstep), waiting up to `config.timeout_s`; `NodeStopped` as soon as
+        the node is asked to stop."""
+        end = time.monotonic() + self.config.timeout_s
+        while not self._stop.is_set():
+            msg = q.get(timeout=min(WAIT_SLICE_S, max(0.0, end - time.monotonic())))
+            if msg is not None:
+                return msg
+            if time.monotonic() >= end:
+                raise TransportError(
+                    f"{self.name}: no {what} within {self.config.timeout_s} s (lockstep broken)"
+                )
+        raise NodeStopped(f"{self.name}: stopped while waiting for {what}")
 
     def handle(self, up: Any) -> None:
         trial = getattr(up, "trial", None)
@@ -103,20 +137,50 @@ class LockstepNode:
         if trial != self.trial:
             self.trial = trial
             self.new_trial(trial)
+        self.t = up.t
         has_data = self.step(up)
         self.ack_pub.put(Ack(t=up.t, seq=up.seq, trial=trial, node=self.name, has_data=has_data))
 
     def run(self, stop: threading.Event) -> None:
-        """Serve until `stop` is set."""
+        """Serve until `stop` is set, heartbeating from a thread of its own."""
+        self._stop = stop
         q = self.upstream()
         self.ready()
-        while not stop.is_set():
-            up = q.get(timeout=0.1)
-            if up is None:
-                continue
-            try:
-                self.handle(up)
-            except Exception:
-                self.errors += 1
-                log.exception("%s: failed on frame %s of trial %s", self.name, up.seq, up.trial)
-                raise
+        self.beat.start(lambda: (self.status, self.t))
+        try:
+            while not stop.is_set():
+                up = q.get(timeout=WAIT_SLICE_S)
+                if up is None:
+                    continue
+                try:
+                    self.handle(up)
+                except NodeStopped:
+                    return
+                except Exception as exc:
+                    if self.config.free:
+                        self._drop(up, exc)
+                        continue
+                    self.errors += 1
+                    why = f"frame {up.seq} of trial {self.trial}: {exc!r}"
+                    log.exception("%s: failed on %s", self.name, why)
+                    self.beat.put(f"{FAILED}{why}"[:500], self.t)
+                    raise
+        finally:
+            self.beat.stop()
+
+    def _drop(self, up: Any, exc: Exception) -> None:
+        """Count a message this free-running node could not handle; log the first of each kind."""
+        kind = type(exc).__name__
+        self.dropped[kind] += 1
+        if self.dropped[kind] == 1:
+            log.warning(
+                "%s: dropped a %s (frame %s): %s: %s (further %s are counted in the heartbeat, not logged)",
+                self.name,
+                type(up).__name__,
+                getattr(up, "seq", "?"),
+                kind,
+                exc,
+                kind,
+            )
+        kinds = ", ".join(f"{k} {n}" for k, n in sorted(self.dropped.items()))
+        self.status = f"alive; dropped {self.dropped.total()}: {kinds}"
