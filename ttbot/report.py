@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +34,11 @@ def print_table(s: dict[str, Any]) -> None:
     """The outcome rates as a plain-text table."""
     rows = [
         ("trials", f"{s['n']} ({s['counted']} counted, {s['invalid_incoming']} invalid incoming)"),
+        *(
+            [("INCOMPLETE", f"{s['n']} of {s['n_planned']} played: {s['incomplete_reason']}")]
+            if s.get("incomplete")
+            else []
+        ),
         ("hit rate", _rate(s, "hit_rate")),
         ("return rate", _rate(s, "return_rate")),
         ("on target (< 0.2 m)", _fmt(s["on_target_rate"], True)),
@@ -71,9 +78,30 @@ def print_table(s: dict[str, Any]) -> None:
 
 
 def write_report(result: TrialsResult, folder: str | Path) -> None:
-    """Write summary.json, trials.csv and the plots into `folder`."""
-    out = Path(folder)
-    out.mkdir(parents=True, exist_ok=True)
+    """Write summary.json, trials.csv and the plots into `folder`, all or nothing.
+
+    The files are made in a temporary folder beside `folder` (same file system), then moved in: the whole
+    folder in one rename when `folder` is new; else file by file (`os.replace`, atomic each), summary.json
+    last, so that the files of another run's report, or other files of the user's, are left alone. A write
+    that fails or is interrupted therefore leaves the last report as it was, and a summary.json is never
+    newer than the plots beside it."""
+    out = Path(folder).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        _write_files(result, tmp)
+        if not out.exists():
+            tmp.rename(out)
+            return
+        for f in sorted(tmp.iterdir(), key=lambda f: f.name == "summary.json"):
+            os.replace(f, out / f.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _write_files(result: TrialsResult, out: Path) -> None:
     (out / "summary.json").write_text(json.dumps(result.summary, indent=2))
     with (out / "trials.csv").open("w", newline="") as f:
         w = csv.writer(f)
@@ -162,7 +190,7 @@ def _plots(result: TrialsResult, out: Path) -> None:
         if firsts:
             a = np.array(firsts)
             ax.scatter(a[:, 0], a[:, 1], s=14, color=colour, label=f"{outcome} ({len(firsts)})", zorder=3)
-    targets = np.array([r.target for r in recs])
+    targets = np.array([r.target for r in recs]).reshape(-1, 2)  # none where a node died in the first trial
     ax.scatter(targets[:, 0], targets[:, 1], marker="+", s=60, color="yellow", label="target", zorder=2)
     for t in {tuple(x) for x in targets.tolist()}:
         ax.add_patch(plt.Circle(t, 0.2, fill=False, color="yellow", ls="--", zorder=2))
