@@ -4,7 +4,8 @@ Each family of commands lives in one module of `ttbot.commands` that exposes
 `register(sub, bench)`: `sub` is the top-level subparser set, `bench` the
 subparsers of `ttbot bench`. Handlers import their heavy libraries lazily so
 that `ttbot --help` stays fast. A handler returns an exit code; a
-`TTBotError` becomes a one-line message on stderr and exit code 2.
+`TTBotError` becomes a one-line message on stderr and exit code 2; Ctrl-C, one line
+and exit code 130.
 """
 
 from __future__ import annotations
@@ -97,7 +98,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except TTBotError as exc:
         print(f"ttbot: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # the command has stopped what it started on the way up
+        print("ttbot: interrupted", file=sys.stderr)
         return 130
 
 

@@ -9,15 +9,18 @@ number of workers and whether the nodes are threads or OS processes.
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import multiprocessing as mp
 import os
+import queue
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -33,10 +36,15 @@ from ttbot.config import check
 from ttbot.errors import ConfigError, TransportError
 from ttbot.messages import Heartbeat
 from ttbot.nodes.base import NODE_NAMES, NodeConfig
+from ttbot.nodes.liveness import WAIT_SLICE_S, NodeFailure
 from ttbot.nodes.sim_node import SimNode, TrialRecord
 from ttbot.transport import Bus, free_loopback_port, merge_summaries, open_session
 
+log = logging.getLogger("ttbot.trials")
+
 ON_TARGET_M = 0.2  # a return lands "on target" within this distance of the target [m]
+SHUTDOWN_S = 5.0  # the longest wait for node processes to shut down and send their counts [s]
+PROCESS_EXIT_S = 1.0  # after that, the longest wait for a terminated node process to exit [s]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -131,6 +139,31 @@ def make_node(name: str, bus: Bus, config: NodeConfig):  # type: ignore[no-untyp
     raise ConfigError(f"unknown node {name!r}; nodes: {NODE_NAMES}")
 
 
+class IncompleteTrials(TransportError):
+    """A run ended early (a node died or failed): why, and what it had finished (`run_chunk`'s records,
+    message counts and play time)."""
+
+    def __init__(
+        self, reason: str, records: list[TrialRecord], messages: dict[str, dict[str, int]], play_s: float
+    ) -> None:
+        super().__init__(reason)
+        self.records, self.messages, self.play_s = records, messages, play_s
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Have Linux send this process SIGTERM when its parent, `parent_pid`, ends (prctl PR_SET_PDEATHSIG):
+    node processes and trial workers then never outlive the run that started them, whatever signal ended
+    it, SIGKILL included. A parent already gone ends this process now. Elsewhere than Linux, a no-op."""
+    if sys.platform != "linux":
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
+    if os.getppid() != parent_pid:  # it ended before the call took effect
+        raise SystemExit(128 + signal.SIGTERM)
+
+
 class _Nodes:
     """The perception, predictor and planner nodes, as threads of this process or as OS processes.
 
@@ -139,94 +172,133 @@ class _Nodes:
     another through it, by Zenoh's gossip, and connect directly), or, with
     `config.zenoh_config`, opens from that file like the simulator's (a client configuration of the
     user's router, say), so every message between the simulator and a node crosses a session.
+
+    A node process reads its `NodeConfig` from its stdin (no file to leave behind), dies with this process
+    (`ttbot run --parent`: `die_with_parent`) and has a process group of its own, so that a Ctrl-C at the
+    terminal reaches this process alone, which stops its nodes.
     """
 
     def __init__(self, config: TrialsConfig, node_config: NodeConfig, port: int | None) -> None:
         self.config = config
         self.stop = threading.Event()
         self.threads: list[threading.Thread] = []
-        self.procs: list[subprocess.Popen[bytes]] = []
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.sessions: list[Any] = []
         self.buses: list[Bus] = []
-        self._errors: list[BaseException] = []
+        self._errors: list[tuple[str, BaseException]] = []
         connect = [f"tcp/127.0.0.1:{port}"] if port is not None else []
-        if config.processes:
-            fd, self._cfg_path = tempfile.mkstemp(suffix=".json", prefix="ttbot-node-")
-            os.close(fd)
-            node_config.to_file(self._cfg_path)
-            where = (
-                ["--zenoh-config", config.zenoh_config] if config.zenoh_config else ["--connect", *connect]
-            )
-            for name in NODE_NAMES:
-                cmd = [
-                    sys.executable,
-                    "-m",
-                    "ttbot.cli",
-                    "run",
-                    name,
-                    "--node-config",
-                    self._cfg_path,
-                    *where,
-                ]
-                self.procs.append(subprocess.Popen(cmd, stdin=subprocess.DEVNULL))
-            return
         try:
-            for name in NODE_NAMES:
-                session = open_session(config.zenoh_config or None, connect=connect)
-                self.sessions.append(session)
-                bus = Bus(session, prefix=node_config.prefix)
-                self.buses.append(bus)
-                node = make_node(name, bus, node_config)
-                th = threading.Thread(target=self._run, args=(node,), name=f"ttbot-{name}", daemon=True)
-                self.threads.append(th)
-                th.start()
+            if config.processes:
+                self._start_processes(node_config, connect)
+            else:
+                self._start_threads(node_config, connect)
         except BaseException:
-            self.close_sessions()
+            self.close(None)
             raise
+
+    def _start_processes(self, node_config: NodeConfig, connect: list[str]) -> None:
+        where = (
+            ["--zenoh-config", self.config.zenoh_config]
+            if self.config.zenoh_config
+            else ["--connect", *connect]
+        )
+        for name in NODE_NAMES:
+            cmd = [
+                sys.executable,
+                "-m",
+                "ttbot.cli",
+                "run",
+                name,
+                "--node-config",
+                "-",
+                "--parent",
+                str(os.getpid()),
+                *where,
+            ]
+            proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, process_group=0)
+            self.procs[name] = proc
+            assert proc.stdin is not None
+            try:
+                proc.stdin.write(node_config.to_json().encode())
+                proc.stdin.close()
+            except BrokenPipeError:  # it died at once: check() says how
+                pass
+
+    def _start_threads(self, node_config: NodeConfig, connect: list[str]) -> None:
+        for name in NODE_NAMES:
+            session = open_session(self.config.zenoh_config or None, connect=connect)
+            self.sessions.append(session)
+            bus = Bus(session, prefix=node_config.prefix)
+            self.buses.append(bus)
+            node = make_node(name, bus, node_config)
+            th = threading.Thread(target=self._run, args=(node,), name=f"ttbot-{name}", daemon=True)
+            self.threads.append(th)
+            th.start()
 
     def _run(self, node: Any) -> None:
         try:
             node.run(self.stop)
         except BaseException as exc:  # surfaced by check()
-            self._errors.append(exc)
+            self._errors.append((node.name, exc))
 
     def check(self) -> None:
+        """Raise `NodeFailure` naming a node thread that raised or a node process that ended."""
         if self._errors:
-            raise TransportError(f"a node failed: {self._errors[0]!r}") from self._errors[0]
-        for p in self.procs:
-            if p.poll() is not None:
-                raise TransportError(f"a node process exited with code {p.returncode}: {p.args!r}")
+            name, exc = self._errors[0]
+            raise NodeFailure(name, f"failed: {exc!r}") from exc
+        for name, p in self.procs.items():
+            if (code := p.poll()) is not None:
+                how = f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with {code}"
+                raise NodeFailure(name, f"its process {how}")
 
-    def close(self, sim: SimNode) -> list[dict[str, dict[str, int]]]:
-        """Stop the nodes and close their sessions; the nodes' message counts."""
-        parts: list[dict[str, dict[str, int]]] = []
-        if self.procs:
-            sim.bus.publisher("heartbeat").put(Heartbeat(t=0.0, node="sim", seq=0, status="shutdown"))
-            waiting, end = set(NODE_NAMES), time.monotonic() + 20
-            import json
+    def close(self, sim: SimNode | None) -> list[dict[str, dict[str, int]]]:
+        """Stop the nodes and close their sessions; the message counts of those that could give them.
 
-            while waiting and time.monotonic() < end:
-                hb = sim.heartbeats.get(timeout=1.0)
-                if hb is not None and hb.status.startswith("counts "):
-                    parts.append(json.loads(hb.status[len("counts ") :]))
-                    waiting.discard(hb.node)
-            for p in self.procs:
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-            os.unlink(self._cfg_path)
+        With `sim` (the run is ending as it should, or after a node failure) the node processes still running
+        are asked to shut down and send their counts; without (an interrupt, a failed start), they are
+        terminated at once."""
+        parts = self._shut_down_processes(sim) if sim is not None else []
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.terminate()
+        end = time.monotonic() + PROCESS_EXIT_S
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=max(0.0, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
         self.stop.set()
         for th in self.threads:
             th.join(timeout=5)
         parts += [bus.summary() for bus in self.buses]
-        self.close_sessions()
-        return parts
-
-    def close_sessions(self) -> None:
         for session in self.sessions:
             session.close()
         self.sessions = []
+        return parts
+
+    def _shut_down_processes(self, sim: SimNode) -> list[dict[str, dict[str, int]]]:
+        """Ask the node processes to shut down (a "shutdown" heartbeat) and collect the counts they send."""
+        import json
+
+        waiting = {name for name, p in self.procs.items() if p.poll() is None}
+        if not waiting:
+            return []
+        sim.bus.publisher("heartbeat").put(Heartbeat(t=0.0, node="sim", seq=0, status="shutdown"))
+        parts, end = [], time.monotonic() + SHUTDOWN_S
+        while waiting and time.monotonic() < end:
+            hb = sim.heartbeats.get(timeout=WAIT_SLICE_S)
+            if hb is None:  # nothing in flight: a process that has exited will send nothing more
+                waiting = {name for name in waiting if self.procs[name].poll() is None}
+            elif hb.node in waiting and hb.status.startswith("counts "):
+                parts.append(json.loads(hb.status[len("counts ") :]))
+                waiting.discard(hb.node)
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=max(0.0, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        return parts
 
 
 def run_chunk(
@@ -237,7 +309,10 @@ def run_chunk(
     progress: Any = None,
     on_frame: Any = None,
 ) -> tuple[list[TrialRecord], dict[str, dict[str, int]], float]:
-    """Play trials `indices` in this process with its own session(s); (records, message counts, seconds)."""
+    """Play trials `indices` in this process with its own session(s); (records, message counts, seconds).
+
+    A node that dies or fails ends the chunk at once with `IncompleteTrials`, which holds the trials
+    finished before it; an interrupt (Ctrl-C, SIGTERM) stops the nodes at once and goes on up."""
     import perception.rig
     import robots
     from sim.trial import LatencyModel, TrialConfig, TrialWorld
@@ -257,38 +332,103 @@ def run_chunk(
             TrialConfig(latency=latency, ball_spread=config.ball_spread),
         )
         sim = SimNode(bus, world, timeout_s=config.timeout_s, realtime=config.realtime)
-        nodes = _Nodes(config, config.node_config(prefix), port)
-        records: list[TrialRecord] = []
-        t0 = time.perf_counter()
         try:
-            sim.wait_ready(NODE_NAMES)
-            t0 = time.perf_counter()
-            for i in indices:
-                ball = balls[i]
-                target = tuple(ball.target) if ball.target is not None else config.target
-                seed = trial_seed(config.seed, i)
-                if config.realtime:
-                    records.append(sim.run_trial_realtime(i + 1, ball, seed, target))
-                else:
-                    records.append(sim.run_trial(i + 1, ball, seed, target, on_frame))
-                nodes.check()
-                if progress is not None:
-                    progress.put(1)
-        finally:
-            elapsed = time.perf_counter() - t0
+            nodes = _Nodes(config, config.node_config(prefix), port)  # stops what it started if it fails
+            records: list[TrialRecord] = []
+            try:
+                elapsed, failure = _play(sim, nodes, config, indices, balls, records, progress, on_frame)
+            except BaseException:  # an interrupt (or a bug): stop the nodes at once
+                nodes.close(None)
+                raise
             parts = nodes.close(sim)
+        finally:
             world.close()
-        return records, merge_summaries([bus.summary(), *parts]), elapsed
+        messages = merge_summaries([bus.summary(), *parts])
+        if failure is not None:
+            raise IncompleteTrials(str(failure), records, messages, elapsed) from failure
+        return records, messages, elapsed
     finally:
         session.close()
 
 
-def _worker(args: tuple[TrialsConfig, list[int], list[Ball], int, Any]) -> Any:
-    return run_chunk(*args)
+def _play(
+    sim: SimNode,
+    nodes: _Nodes,
+    config: TrialsConfig,
+    indices: list[int],
+    balls: list[Ball],
+    records: list[TrialRecord],
+    progress: Any,
+    on_frame: Any,
+) -> tuple[float, TransportError | None]:
+    """Play trials `indices` into `records`: (seconds playing, once the nodes are up; the transport
+    failure, a node's death above all, that ended them early, or None)."""
+    t0 = time.perf_counter()
+    try:
+        sim.wait_ready(NODE_NAMES, nodes.check)
+        t0 = time.perf_counter()
+        for i in indices:
+            ball = balls[i]
+            target = tuple(ball.target) if ball.target is not None else config.target
+            seed = trial_seed(config.seed, i)
+            if config.realtime:
+                records.append(sim.run_trial_realtime(i + 1, ball, seed, target))
+            else:
+                records.append(sim.run_trial(i + 1, ball, seed, target, on_frame))
+            nodes.check()
+            if progress is not None:
+                progress.put(1)
+    except TransportError as exc:
+        log.error("trials: stopping after %d trials: %s", len(records), exc)
+        return time.perf_counter() - t0, exc
+    return time.perf_counter() - t0, None
+
+
+def _play_chunk(
+    config: TrialsConfig, indices: list[int], balls: list[Ball], worker: int, progress: Any
+) -> tuple[list[TrialRecord], dict[str, dict[str, int]], float, str | None]:
+    """`run_chunk`, with why it ended early (None if it did not) as a fourth element."""
+    try:
+        return (*run_chunk(config, indices, balls, worker, progress), None)
+    except IncompleteTrials as exc:
+        return exc.records, exc.messages, exc.play_s, str(exc)
+
+
+_progress: Any = None  # a worker process's queue of finished trials (`_init_worker`)
+
+
+def _init_worker(progress: Any, parent_pid: int) -> None:
+    """Set up a worker process: it dies with the parent and unwinds on SIGTERM (the parent's
+    `Pool.terminate`), so that its nodes are stopped too. It ignores Ctrl-C from its start
+    (`_sigint_ignored`): the parent answers it, by terminating the pool."""
+    global _progress
+    die_with_parent(parent_pid)
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    _progress = progress
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore SIGINT in this (main) thread meanwhile: the processes started then inherit "ignored", which
+    Python keeps, so a Ctrl-C even while they import reaches only this process."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _worker(args: tuple[TrialsConfig, list[int], list[Ball], int]) -> Any:
+    return _play_chunk(*args, _progress)
 
 
 def run_trials(config: TrialsConfig, progress: bool = True) -> TrialsResult:
-    """Play the trials and compute their statistics."""
+    """Play the trials and compute their statistics. When a node dies or fails, the trials finished before
+    it are kept: the summary says `"incomplete": true` and why (`"incomplete_reason"`); its rates are over
+    those `n` trials of the `n_planned`."""
     from tqdm import tqdm
 
     balls = incoming_balls(config)
@@ -300,32 +440,42 @@ def run_trials(config: TrialsConfig, progress: bool = True) -> TrialsResult:
     chunks = [list(c) for c in np.array_split(np.arange(n), workers) if len(c)]
     bar = tqdm(total=n, desc="trials", unit="trial", file=sys.stderr, disable=not progress)
     t0 = time.perf_counter()
-    if workers == 1:
-        q: Any = _Ticker(bar)
-        results = [run_chunk(config, chunks[0], balls, 0, q)]
-    else:
-        ctx = mp.get_context("spawn")
-        with ctx.Manager() as manager:
-            q = manager.Queue()
-            with ctx.Pool(workers) as pool:
-                pending = pool.map_async(_worker, [(config, c, balls, k, q) for k, c in enumerate(chunks)])
-                done = 0
-                while done < n and not pending.ready():
-                    try:
-                        q.get(timeout=0.5)
-                        done += 1
-                        bar.update(1)
-                    except Exception:
-                        pass
-                results = pending.get()
-    bar.close()
+    try:
+        results = _play_chunks(config, chunks, balls, bar)
+    finally:  # an interrupt included: the bar's last line comes before whatever is said next
+        bar.close()
     wall = time.perf_counter() - t0
     records = sorted((r for res in results for r in res[0]), key=lambda r: r.index)
     messages = merge_summaries([res[1] for res in results])
     play_s = max(res[2] for res in results)  # the slowest worker's time playing trials, set-up excluded
     summary = summarize(records, messages, play_s, config)
     summary["wall_s"] = wall
+    failures = [res[3] for res in results if res[3] is not None]
+    summary["n_planned"] = n
+    summary["incomplete"] = bool(failures)
+    summary["incomplete_reason"] = "; ".join(failures) if failures else None
     return TrialsResult(summary=summary, records=records)
+
+
+def _play_chunks(config: TrialsConfig, chunks: list[list[int]], balls: list[Ball], bar: Any) -> list[Any]:
+    """`_play_chunk` of each chunk: in this process for one, in a pool of worker processes for several."""
+    if len(chunks) == 1:
+        return [_play_chunk(config, chunks[0], balls, 0, _Ticker(bar))]
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    with _sigint_ignored():
+        pool = ctx.Pool(len(chunks), initializer=_init_worker, initargs=(q, os.getpid()))
+    with pool:
+        pending = pool.map_async(_worker, [(config, c, balls, k) for k, c in enumerate(chunks)])
+        done, n = 0, sum(len(c) for c in chunks)
+        while done < n and not pending.ready():
+            try:
+                q.get(timeout=0.5)
+                done += 1
+                bar.update(1)
+            except queue.Empty:
+                pass
+        return pending.get()
 
 
 def _exit_on_sigterm(signum: int, frame: Any) -> None:

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from ttbot.errors import InputError
+
+EXIT_INCOMPLETE = 3  # `ttbot trials`: a node died or failed; the finished trials are reported
 
 
 def _xy(text: str) -> tuple[float, float]:
@@ -58,7 +62,11 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
 
     r = sub.add_parser("run", help="run one node against a Zenoh network")
     r.add_argument("node", choices=("perception", "predictor", "planner"))
-    r.add_argument("--node-config", default="", help="node settings (JSON; written by `ttbot trials`)")
+    r.add_argument(
+        "--node-config",
+        default="",
+        help="node settings (a JSON file, or - for stdin, as `ttbot trials` does)",
+    )
     r.add_argument("--connect", action="append", default=[], help="loopback endpoint to connect to")
     r.add_argument("--zenoh-config", default="", help="Zenoh JSON5 config file (overrides --connect)")
     r.add_argument("--prefix", default="", help="key-expression prefix (default: the node config's, or tt)")
@@ -69,6 +77,13 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
         "--free",
         action="store_true",
         help="free-running (real cameras, a real arm): newest data only, no lockstep",
+    )
+    r.add_argument(
+        "--parent",
+        type=int,
+        default=0,
+        metavar="PID",
+        help="the process that started this node (`ttbot trials` sets it): the node dies with it (Linux)",
     )
     r.set_defaults(func=_run_node)
 
@@ -120,19 +135,33 @@ def _trials(args: argparse.Namespace) -> int:
         print(f"report written to {args.report}/", file=sys.stderr)
     if args.json:
         print(json.dumps(result.summary))
+    s = result.summary
+    if s.get("incomplete"):  # a node died or failed: what was finished is reported above
+        print(
+            f"ttbot: error: {s['n']} of {s['n_planned']} trials played: {s['incomplete_reason']}",
+            file=sys.stderr,
+        )
+        return EXIT_INCOMPLETE
     return 0
 
 
 def _run_node(args: argparse.Namespace) -> int:
+    """Serve one node until the simulator says "shutdown" (or Ctrl-C); exit 1 if the node failed."""
     import threading
+    import time
     from dataclasses import replace
 
     from ttbot.messages import Heartbeat
     from ttbot.nodes.base import NodeConfig
     from ttbot.transport import Bus, open_session
-    from ttbot.trials import make_node
+    from ttbot.trials import die_with_parent, make_node
 
-    config = NodeConfig.from_file(args.node_config) if args.node_config else NodeConfig()
+    if args.parent:
+        die_with_parent(args.parent)
+    if args.node_config == "-":
+        config = NodeConfig.from_json(sys.stdin.read(), "--node-config - (stdin)")
+    else:
+        config = NodeConfig.from_file(args.node_config) if args.node_config else NodeConfig()
     overrides = {
         k: v
         for k, v in (
@@ -150,19 +179,31 @@ def _run_node(args: argparse.Namespace) -> int:
         node = make_node(args.node, bus, config)
         stop = threading.Event()
         control = bus.queue("heartbeat", Heartbeat)
-        worker = threading.Thread(target=node.run, args=(stop,), daemon=True)
+        worker = threading.Thread(target=_serve, args=(node, stop), daemon=True)
         worker.start()
-        while worker.is_alive():
-            hb = control.get(timeout=0.2)
-            if hb is not None and hb.node == "sim" and hb.status == "shutdown":
-                break
-        stop.set()
-        worker.join(timeout=5)
+        try:
+            while worker.is_alive():
+                hb = control.get(timeout=0.2)
+                if hb is not None and hb.node == "sim" and hb.status == "shutdown":
+                    break
+        finally:  # the node's threads stop before its session closes (Ctrl-C included)
+            stop.set()
+            worker.join(timeout=5)
         summary = json.dumps(bus.summary())
         bus.publisher("heartbeat").put(Heartbeat(t=0.0, node=args.node, seq=0, status=f"counts {summary}"))
-        import time
-
         time.sleep(0.3)  # let the last message leave before the session closes
     finally:
         session.close()
     return 1 if node.errors else 0
+
+
+def _serve(node: Any, stop: Any) -> None:
+    """`node.run(stop)` in the node's thread. A failed step is logged (and heartbeated) by the node itself;
+    anything else that ends it is logged here; either way `node.errors` counts it, for the exit code."""
+    errors = node.errors
+    try:
+        node.run(stop)
+    except Exception:
+        if node.errors == errors:
+            node.errors += 1
+            logging.getLogger("ttbot.nodes").exception("%s: stopped", node.name)

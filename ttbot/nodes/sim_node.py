@@ -6,6 +6,9 @@ queues the command that came with it under the latency model, and steps the
 physics to the next trigger. It also listens, as a bystander, to the
 observations, predictions, commands and plan summaries, to measure what a
 trial report needs (latencies, prediction error at the hit).
+
+It watches the nodes' heartbeats too (`ttbot.nodes.liveness`): its waits poll in short slices, and a node
+that died, failed or fell silent ends the trial at once with a `NodeFailure` that names it.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from sim.ball import Ball
 from sim.trial import TrialWorld
 from ttbot.errors import TransportError
 from ttbot.messages import Ack, FrameSet, Heartbeat, PlanSummary, TrialInfo
+from ttbot.nodes.liveness import WAIT_SLICE_S, Liveness
 from ttbot.nodes.perception_node import encode_image
 from ttbot.transport import Bus, Queue
 
@@ -114,17 +118,36 @@ class SimNode:
         if realtime:  # which plan each command came from (its frame), by arrival order
             self.plan_monitor.stamp_arrivals()
         self._pred_acks_expected = 0  # the predictor's acks the bystander queue has had, all trials
+        self.liveness: Liveness | None = None  # watching the nodes, once they are ready
 
-    def wait_ready(self, nodes: tuple[str, ...]) -> None:
-        """Wait until every named node has announced itself."""
+    def wait_ready(self, nodes: tuple[str, ...], check: Callable[[], None] | None = None) -> None:
+        """Wait until every named node has announced itself, then watch their heartbeats; `check()` (the
+        owner's test that the nodes still run) is called between the slices of every wait, from now on."""
         waiting, end = set(nodes), time.monotonic() + self.timeout_s
         while waiting:
-            hb = self.heartbeats.get(timeout=max(0.0, end - time.monotonic()))
-            if hb is None:
-                raise TransportError(f"nodes {sorted(waiting)} did not start within {self.timeout_s} s")
-            if hb.status == "ready":
+            hb = self.heartbeats.get(timeout=WAIT_SLICE_S)
+            if hb is not None and hb.status == "ready":
                 waiting.discard(hb.node)
+            elif check is not None:
+                check()
+            if waiting and time.monotonic() > end:
+                raise TransportError(f"nodes {sorted(waiting)} did not start within {self.timeout_s} s")
         time.sleep(0.2)  # their subscriptions reach this session's publishers
+        self.liveness = Liveness(self.heartbeats, nodes, check)
+
+    def _next(self, q: Queue[Ack], what: str) -> Ack:
+        """The next message of `q`, waiting up to `timeout_s` in short slices; between them the nodes'
+        liveness is checked, so that a dead node ends the wait within seconds, named, not after the timeout
+        with the blame on the planner."""
+        end = time.monotonic() + self.timeout_s
+        while True:
+            msg = q.get(timeout=WAIT_SLICE_S)
+            if msg is not None:
+                return msg
+            if self.liveness is not None:
+                self.liveness.check()
+            if time.monotonic() > end:
+                raise TransportError(f"lockstep: {what} did not come within {self.timeout_s} s")
 
     def _frameset(self, trial: int) -> tuple[FrameSet, float]:
         fd = self.world.trigger()
@@ -160,11 +183,7 @@ class SimNode:
             self.state_pub.put(w.arm_state())
             fs, t_frame = self._frameset(trial)
             self.frames_pub.put(fs)
-            ack = self.acks.get(timeout=self.timeout_s)
-            if ack is None:
-                raise TransportError(
-                    f"lockstep: the planner did not answer frame {fs.seq} within {self.timeout_s} s"
-                )
+            ack = self._next(self.acks, f"the planner's answer to frame {fs.seq}")
             if (ack.seq, ack.trial) != (fs.seq, trial):
                 raise TransportError(
                     f"lockstep: planner answered frame {ack.seq} of trial {ack.trial}, "
@@ -212,6 +231,8 @@ class SimNode:
         origin = time.perf_counter() - w.t  # wall time at sim time 0
         while not w.done:
             if rt.steps % w.steps_per_frame == 0:
+                if self.liveness is not None:
+                    self.liveness.check()
                 self.state_pub.put(w.arm_state())
                 fs, _ = self._frameset(trial)
                 self.frames_pub.put(fs)
