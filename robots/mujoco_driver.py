@@ -155,3 +155,9 @@ class MujocoDriver(Driver):
                 tau = np.zeros(self.spec.nq)
         self.data.ctrl[self._act] = tau
         return tau
+
+    def write_torque(self, tau: np.ndarray) -> None:
+        """Replace this step's motor torques [N m] (after `control`): a disturbed current loop, say.
+        Non-finite torques are refused (zeros are written); the caller keeps them within the limits."""
+        tau = np.asarray(tau, dtype=np.float64)
+        self.data.ctrl[self._act] = tau if np.all(np.isfinite(tau)) else np.zeros(self.spec.nq)

@@ -159,14 +159,7 @@ class SyntheticCameras:
         """`drawn`/`rendered` mode: one BGR image per camera at trigger time t [s]."""
         pos, vel = _vec(ball_pos, "ball_pos"), _vec(ball_vel, "ball_vel")
         if self.mode == "drawn":
-            out = {}
-            for cam in self.rig.cameras:
-                img = self._backgrounds[cam.name].copy()
-                if cam.name in self._distractors:
-                    self._distractors[cam.name].draw(img, t)
-                draw_ball(img, cam, pos, vel, self.rig.exposure_s)
-                out[cam.name] = add_noise(img, self._noise, self.rng) if self._noise else img
-            return out
+            return {cam.name: self.drawn_frame(cam.name, t, pos, vel) for cam in self.rig.cameras}
         if self.mode == "rendered":
             assert self._renderer is not None
             imgs = self._renderer.render(pos, vel, self.rig.exposure_s, self.config.blur_samples)
@@ -176,6 +169,18 @@ class SyntheticCameras:
                     imgs[k] = np.clip(img + n, 0, 255).astype(np.uint8)
             return imgs
         raise ConfigError("frames() needs the drawn or rendered mode; the projected mode gives pixels()")
+
+    def drawn_frame(self, camera: str, t: float, ball_pos: object, ball_vel: object = (0, 0, 0)) -> Image:
+        """`drawn` mode: camera `camera`'s BGR image at trigger time t [s] of a ball at `ball_pos` [m]
+        moving at `ball_vel` [m/s] (its clutter, distractor, motion blur and noise)."""
+        if self.mode != "drawn":
+            raise ConfigError(f"drawn_frame() is the drawn mode's; this is {self.mode!r}")
+        cam = self.rig.camera(camera)
+        img = self._backgrounds[cam.name].copy()
+        if cam.name in self._distractors:
+            self._distractors[cam.name].draw(img, t)
+        draw_ball(img, cam, _vec(ball_pos, "ball_pos"), _vec(ball_vel, "ball_vel"), self.rig.exposure_s)
+        return add_noise(img, self._noise, self.rng) if self._noise else img
 
     def close(self) -> None:
         """Free the renderer (rendered mode)."""

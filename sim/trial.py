@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,10 +28,11 @@ from robots.spec import RobotSpec
 from robots.trajectory import JointState, JointTrajectory
 from sim.ball import Ball
 from sim.cameras import SyntheticCameraConfig, SyntheticCameras
+from sim.faults import Faults, TrialFaults
 from sim.referee import Referee
 from sim.world import WorldConfig, build_world, sample_ball
 from ttbot.config import check_range
-from ttbot.errors import SafetyViolation
+from ttbot.errors import ConfigError, SafetyViolation
 
 log = logging.getLogger("sim.trial")
 
@@ -68,12 +70,14 @@ class TrialConfig:
         ball_spread: give each trial its own ball, drawn from the ball model's spreads (lift and
             restitution: `sim.world.sample_ball`, seeded by the trial's seed); False: every trial
             flies the mean ball.
+        faults: the faults injected (`sim.faults`), drawn per trial from its seed.
     """
 
     max_duration_s: float = 3.0
     latency: LatencyModel = field(default_factory=LatencyModel)
     cameras: SyntheticCameraConfig = field(default_factory=SyntheticCameraConfig)
     ball_spread: bool = False
+    faults: Faults = field(default_factory=Faults)
 
     def __post_init__(self) -> None:
         check_range(self, "max_duration_s", 0.1, 30.0)
@@ -86,7 +90,7 @@ class FrameData:
     t: float
     seq: int
     pixels: dict[str, tuple[float, float] | None] | None
-    images: dict[str, np.ndarray] | None
+    images: Mapping[str, np.ndarray | None] | None  # None for a camera whose image was lost
 
 
 class TrialWorld:
@@ -116,6 +120,10 @@ class TrialWorld:
         self.rejected: list[str] = []
         self.seq = 0
         self.ball_at_hit: np.ndarray | None = None
+        if self.config.faults.outliers and camera_mode == "rendered":
+            raise ConfigError("the outliers fault needs projected or drawn cameras (rendered: not yet)")
+        self.faults = TrialFaults.draw(self.config.faults, 0, rig.names)
+        self._delay_s: dict[float, float] = {}  # extra perception latency per frame trigger time [s]
 
     def reset(self, ball: Ball, seed: int) -> None:
         """Start a trial: the arm at rest in its ready pose, the ball released (its own drawn ball if
@@ -137,6 +145,8 @@ class TrialWorld:
         self.pending, self.rejected = [], []
         self.seq = 0
         self.ball_at_hit = None
+        self.faults = TrialFaults.draw(self.config.faults, seed, self.rig.names)
+        self._delay_s = {}
 
     @property
     def t(self) -> float:
@@ -150,19 +160,48 @@ class TrialWorld:
         return self.driver.state()
 
     def trigger(self) -> FrameData:
-        """The cameras' data at the current instant (the trigger time is now)."""
+        """The cameras' data at the current instant (the trigger time is now), with the faults'
+        lost images and false balls (`sim.faults`)."""
         b = self.world.ball_state()
+        t, f = self.t, self.faults
         self.seq += 1
+        if f.faults.delay_ms:
+            self._delay_s[t] = f.delay_s()
+        if not f.faults.any:  # the cameras alone, as without faults
+            if self.camera_mode == "projected":
+                return FrameData(t, self.seq, self.cameras.pixels(t, b.pos, b.vel), None)
+            return FrameData(t, self.seq, None, self.cameras.frames(t, b.pos, b.vel))
         if self.camera_mode == "projected":
-            return FrameData(self.t, self.seq, self.cameras.pixels(self.t, b.pos, b.vel), None)
-        return FrameData(self.t, self.seq, None, self.cameras.frames(self.t, b.pos, b.vel))
+            pixels = self.cameras.pixels(t, b.pos, b.vel)
+            for name in self.rig.names:
+                cam = self.rig.camera(name)
+                if f.lost(name, t):
+                    pixels[name] = None
+                elif (false := f.false_ball()) is not None:
+                    uv = cam.project(false)[0]
+                    pixels[name] = (float(uv[0]), float(uv[1])) if cam.in_view(uv[None])[0] else None
+            return FrameData(t, self.seq, pixels, None)
+        images: dict[str, np.ndarray | None] = {}
+        if self.camera_mode == "drawn":
+            for name in self.rig.names:
+                if f.lost(name, t):
+                    images[name] = None
+                else:
+                    false = f.false_ball()
+                    shown = b.pos if false is None else false
+                    images[name] = self.cameras.drawn_frame(name, t, shown, b.vel)
+        else:
+            images = {
+                k: (None if f.lost(k, t) else v) for k, v in self.cameras.frames(t, b.pos, b.vel).items()
+            }
+        return FrameData(t, self.seq, None, images)
 
     def command(self, trajectory: JointTrajectory, caused_by_t: float, keep_clock: bool = False) -> None:
         """Queue a trajectory caused by the frame triggered at `caused_by_t` [s] (latency model): it acts
         at its start `t0`, or at `caused_by_t` plus the model's latency if that is later. Lockstep moves a
         start that early to that instant; with `keep_clock` (real time, where a command arrives when it
         arrives) the trajectory keeps its own clock and is taken up part-way, where it then is."""
-        earliest = caused_by_t + self.config.latency.total_s
+        earliest = caused_by_t + self.config.latency.total_s + self._delay_s.get(caused_by_t, 0.0)
         due = max(trajectory.t0, earliest)
         if trajectory.t0 < earliest - 1e-9 and not keep_clock:
             trajectory = dataclasses.replace(trajectory, t0=earliest)
@@ -184,7 +223,9 @@ class TrialWorld:
             except SafetyViolation as exc:
                 self.rejected.append(exc.reason)
                 log.warning("t = %.3f s: the safety layer rejected a command: %s", w.t, exc.reason)
-        self.driver.control()
+        tau = self.driver.control()
+        if self.faults.faults.torque_noise:
+            self.driver.write_torque(self.faults.torque(tau, self.robot.tau_max))
         w.step()
         was_hit = self.referee.hit_time is not None
         contacts = w.ball_contacts() if w.data.ncon else []

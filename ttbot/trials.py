@@ -30,6 +30,7 @@ from prediction.table import HALF_LENGTH_M, HALF_WIDTH_M, on_table
 from sim import stats
 from sim.ball import Ball
 from sim.ballfile import read_balls
+from sim.faults import Faults
 from sim.launcher import launch
 from sim.referee import OUTCOMES
 from ttbot.config import check
@@ -69,9 +70,17 @@ class TrialsConfig:
     timeout_s: float = 60.0
     ball_spread: bool = False
     realtime: bool = False
+    faults: Faults = field(default_factory=Faults)
 
     def __post_init__(self) -> None:
         check(self.n >= 1, self, "n", "at least 1", self.n)
+        check(
+            not (self.realtime and self.faults.delay_ms),
+            self,
+            "faults",
+            "no delay fault with --realtime (the compute's own latency is real there)",
+            self.faults.as_dict(),
+        )
         check(self.workers >= 1, self, "workers", "at least 1", self.workers)
         check(
             self.camera_mode in ("projected", "drawn", "rendered"),
@@ -329,7 +338,7 @@ def run_chunk(
             robots.load(config.robot),
             perception.rig.load_rig(config.rig or None),
             config.camera_mode,
-            TrialConfig(latency=latency, ball_spread=config.ball_spread),
+            TrialConfig(latency=latency, ball_spread=config.ball_spread, faults=config.faults),
         )
         sim = SimNode(bus, world, timeout_s=config.timeout_s, realtime=config.realtime)
         try:
@@ -521,6 +530,7 @@ def summarize(
         "messages": {"per_key": messages, "lost": sum(v.get("lost", 0) for v in messages.values())},
         "safety_rejections": sum(r.rejected for r in records),
         **({"realtime": realtime_summary(records)} if config.realtime else {}),
+        **({"faults": faults_summary(records, config)} if config.faults.any else {}),
         "trials_per_s": len(records) / play_s if play_s > 0 else None,
         "seed": config.seed,
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(config).items()},
@@ -548,3 +558,11 @@ def realtime_summary(records: list[TrialRecord]) -> dict[str, Any]:
         "world_lag_ms_max": max(lag) if lag else None,
         "steps_behind_share": sum(rt.steps_behind for rt in rts) / steps if steps else None,
     }
+
+
+def faults_summary(records: list[TrialRecord], config: TrialsConfig) -> dict[str, Any]:
+    """The faults injected (`--fault` names and values) and what they did, summed over the trials."""
+    injected: Counter[str] = Counter()
+    for r in records:
+        injected.update(r.faults)
+    return {**config.faults.as_dict(), "injected": dict(injected)}

@@ -50,6 +50,16 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
         "(default: the mean ball)",
     )
     p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="inject a fault (repeatable): frame_drop=P (each camera image lost with probability P), "
+        "blind=S (one camera blind for S seconds of the approach), outliers=P (a false ball in place "
+        "of the ball), delay=MS (extra perception latency up to MS, per frame; lockstep only), "
+        "torque_noise=F (motor torques disturbed by F of their limits); see sim/faults.py",
+    )
+    p.add_argument(
         "--realtime",
         action="store_true",
         help="play at wall-clock pace: the world never waits for a node, the nodes run free (newest "
@@ -99,6 +109,7 @@ def _check_report_folder(folder: str) -> None:
 
 
 def _trials(args: argparse.Namespace) -> int:
+    from sim.faults import Faults
     from ttbot.trials import TrialsConfig, run_trials
 
     if args.report:
@@ -119,6 +130,7 @@ def _trials(args: argparse.Namespace) -> int:
         prefix=args.prefix,
         ball_spread=args.ball_spread,
         realtime=args.realtime,
+        faults=Faults.parse(args.fault),
     )
     if args.video:  # the trials are played once, in this process, and filmed
         from ttbot.video import record_video

@@ -87,6 +87,7 @@ class TrialRecord:
     plan_ms: list[float] = field(default_factory=list)
     obs_to_command_ms: list[float] = field(default_factory=list)
     realtime: RealtimeCounts | None = None  # what running at wall-clock pace cost (`--realtime` only)
+    faults: dict[str, int] = field(default_factory=dict)  # what the faults injected (`sim.faults`)
 
     @property
     def landing_error_m(self) -> float | None:
@@ -158,7 +159,7 @@ class SimNode:
                 t=fd.t, seq=fd.seq, trial=trial, cameras=cams, pixels=pixels, images=tuple(b"" for _ in cams)
             ), fd.t
         assert fd.images is not None
-        images = tuple(encode_image(fd.images[c]) if fd.images.get(c) is not None else b"" for c in cams)
+        images = tuple(b"" if (img := fd.images.get(c)) is None else encode_image(img) for c in cams)
         return FrameSet(
             t=fd.t, seq=fd.seq, trial=trial, cameras=cams, pixels=tuple(None for _ in cams), images=images
         ), fd.t
@@ -302,6 +303,7 @@ class SimNode:
         plans: list[PlanSummary],
     ) -> None:
         ref = w.referee
+        rec.faults = w.faults.counts.as_dict() if w.faults.faults.any else {}
         rec.outcome = ref.outcome or "missed"
         rec.serve = ref.serve
         rec.events = [(e.t, e.kind, e.pos) for e in ref.events]

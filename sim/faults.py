@@ -1,0 +1,171 @@
+"""Faults injected into a trial where they happen on a real robot (`ttbot trials --fault NAME=VALUE`).
+
+- `frame_drop=P`: each camera image is lost with probability P (a dropped USB/GigE frame);
+- `blind=S`: one camera, drawn per trial, sees nothing for S seconds of the ball's approach (a player,
+  a reflection, a cable in front of it), starting at a time drawn in [`BLIND_START_S`] of the trial;
+- `outliers=P`: with probability P a camera's image shows the ball somewhere else instead (another
+  orange thing where the ball should be: the detector finds a false ball), or, with `projected`
+  cameras, a detected pixel anywhere in the image;
+- `delay=MS`: the perception of each frame takes up to MS milliseconds longer, drawn per frame: the
+  command caused by that frame takes effect that much later (lockstep; with `--realtime` the
+  compute's own latency is already real, and this fault is refused);
+- `torque_noise=F`: every 1 ms step, each motor's torque is disturbed by a normal of F times its
+  limit, the sum clipped to the limit (a noisy current loop, an unmodelled load).
+
+Each draw comes from the trial's own generator (`Faults.rng`), so a seed gives the same faults, and the
+same trials, on every run. What was injected is counted per trial (`FaultCounts`). Bus message loss and
+a node killed and restarted during a trial are not simulated yet.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+
+from ttbot.config import check_range
+from ttbot.errors import ConfigError
+
+BLIND_START_S = (0.05, 0.30)  # [s] after the trial's start: the ball is on its way to the robot
+OUTLIER_BOX_M = ((-1.5, -0.8, 0.05), (1.5, 0.8, 0.6))  # where a false ball is drawn [m], world frame
+# `--fault` name -> `Faults` field
+_NAMES = {
+    "frame_drop": "frame_drop",
+    "blind": "blind_s",
+    "outliers": "outliers",
+    "delay": "delay_ms",
+    "torque_noise": "torque_noise",
+}
+NOT_YET = ("loss", "restart")  # the issue's faults this module does not simulate yet
+
+
+@dataclass(frozen=True, kw_only=True)
+class Faults:
+    """The faults of a run (module docstring); all zero: none.
+
+    Attributes:
+        frame_drop: probability that a camera image is lost [-].
+        blind_s: how long one camera sees nothing during the approach [s].
+        outliers: probability that a camera shows a false ball in place of the ball [-].
+        delay_ms: the largest extra perception latency, drawn uniformly per frame [ms].
+        torque_noise: standard deviation of the torque disturbance, as a share of each limit [-].
+    """
+
+    frame_drop: float = 0.0
+    blind_s: float = 0.0
+    outliers: float = 0.0
+    delay_ms: float = 0.0
+    torque_noise: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_range(self, "frame_drop", 0.0, 1.0)
+        check_range(self, "blind_s", 0.0, 3.0)
+        check_range(self, "outliers", 0.0, 1.0)
+        check_range(self, "delay_ms", 0.0, 500.0)
+        check_range(self, "torque_noise", 0.0, 1.0)
+
+    @staticmethod
+    def parse(items: Sequence[str]) -> Faults:
+        """Faults from `--fault NAME=VALUE` items (names: frame_drop, blind, outliers, delay,
+        torque_noise); a bad item is a ConfigError naming it and what is allowed."""
+        values: dict[str, float] = {}
+        for item in items:
+            name, sep, text = item.partition("=")
+            if name in NOT_YET:
+                raise ConfigError(
+                    f"--fault {item}: {name!r} is not simulated yet; faults: {', '.join(_NAMES)}"
+                )
+            if not sep or name not in _NAMES:
+                raise ConfigError(
+                    f"--fault {item!r}: expected NAME=VALUE with NAME one of {', '.join(_NAMES)}"
+                )
+            try:
+                value = float(text)
+            except ValueError:
+                raise ConfigError(f"--fault {item}: {text!r} is not a number") from None
+            if not math.isfinite(value):
+                raise ConfigError(f"--fault {item}: the value must be finite")
+            values[_NAMES[name]] = value
+        return Faults(**values)
+
+    @property
+    def any(self) -> bool:
+        """Whether any fault is injected."""
+        return any(getattr(self, f.name) for f in fields(self))
+
+    def as_dict(self) -> dict[str, float]:
+        """The faults by their `--fault` names (a JSON-ready copy)."""
+        return {name: getattr(self, attr) for name, attr in _NAMES.items()}
+
+
+@dataclass
+class FaultCounts:
+    """What one trial's faults injected: camera images lost (`frame_drop`), images a blind camera did
+    not see, false balls shown, frames whose perception was delayed, motor steps disturbed [-]."""
+
+    frames_dropped: int = 0
+    blind_frames: int = 0
+    outliers: int = 0
+    delayed_frames: int = 0
+    torque_steps: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+@dataclass
+class TrialFaults:
+    """The faults of one trial: its generator, the blind camera's window, and what was injected."""
+
+    faults: Faults
+    rng: np.random.Generator
+    blind_camera: str = ""
+    blind_window_s: tuple[float, float] = (math.inf, math.inf)
+    counts: FaultCounts = field(default_factory=FaultCounts)
+
+    @staticmethod
+    def draw(faults: Faults, seed: int, cameras: Sequence[str]) -> TrialFaults:
+        """The trial's faults: its own generator from `seed`, and the blind camera and window."""
+        rng = np.random.default_rng([seed, 29])
+        tf = TrialFaults(faults, rng)
+        if faults.blind_s > 0 and cameras:
+            tf.blind_camera = cameras[int(rng.integers(len(cameras)))]
+            start = float(rng.uniform(*BLIND_START_S))
+            tf.blind_window_s = (start, start + faults.blind_s)
+        return tf
+
+    def lost(self, camera: str, t: float) -> bool:
+        """Whether `camera`'s image at `t` [s] is lost (dropped, or the camera blind then); counted."""
+        lo, hi = self.blind_window_s
+        if camera == self.blind_camera and lo <= t < hi:
+            self.counts.blind_frames += 1
+            return True
+        if self.faults.frame_drop and self.rng.random() < self.faults.frame_drop:
+            self.counts.frames_dropped += 1
+            return True
+        return False
+
+    def false_ball(self) -> np.ndarray | None:
+        """Where a camera shows a false ball instead of the ball [m] (world frame), or None; counted."""
+        if not self.faults.outliers or self.rng.random() >= self.faults.outliers:
+            return None
+        self.counts.outliers += 1
+        lo, hi = OUTLIER_BOX_M
+        return self.rng.uniform(lo, hi)
+
+    def delay_s(self) -> float:
+        """The extra perception latency of one frame [s] (0 without the fault); counted."""
+        if not self.faults.delay_ms:
+            return 0.0
+        self.counts.delayed_frames += 1
+        return float(self.rng.uniform(0.0, self.faults.delay_ms)) / 1000.0
+
+    def torque(self, tau: np.ndarray, tau_max: np.ndarray) -> np.ndarray:
+        """The motor torques `tau` [N m] disturbed by the fault, clipped to +-`tau_max`; counted."""
+        if not self.faults.torque_noise:
+            return tau
+        self.counts.torque_steps += 1
+        noisy = tau + self.rng.normal(0.0, self.faults.torque_noise, size=tau.shape) * tau_max
+        return np.clip(noisy, -tau_max, tau_max)

@@ -1,0 +1,96 @@
+"""Tests of sim.faults: the faults a trial injects, drawn from its seed, counted, and never a limit
+broken or a NaN to an actuator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import perception.rig
+import robots
+from sim.faults import Faults, TrialFaults
+from sim.launcher import launch
+from sim.trial import TrialConfig, TrialWorld
+from ttbot.errors import ConfigError
+from ttbot.trials import TrialsConfig, run_trials
+
+SPEC = robots.load("kr6")
+RIG = perception.rig.load_rig(None)
+
+
+def test_faults_parse_from_their_command_line_names():
+    f = Faults.parse(["frame_drop=0.1", "blind=0.2", "outliers=0.05", "delay=20", "torque_noise=0.01"])
+    assert (f.frame_drop, f.blind_s, f.outliers, f.delay_ms, f.torque_noise) == (0.1, 0.2, 0.05, 20.0, 0.01)
+    assert f.any and not Faults().any
+    assert Faults.parse([f"{k}={v}" for k, v in f.as_dict().items()]) == f
+
+
+@pytest.mark.parametrize(
+    "item, message",
+    [
+        ("frame_drop", "NAME=VALUE"),
+        ("smoke=1", "NAME=VALUE"),
+        ("frame_drop=lots", "not a number"),
+        ("frame_drop=inf", "finite"),
+        ("frame_drop=1.5", "frame_drop"),
+        ("loss=0.05", "not simulated yet"),
+    ],
+)
+def test_a_bad_fault_is_one_config_error(item, message):
+    with pytest.raises(ConfigError, match=message):
+        Faults.parse([item])
+
+
+def test_a_trials_faults_come_from_its_seed_and_are_counted():
+    """The same seed draws the same blind camera, window and losses; the blind camera alone is blind,
+    and only inside its window."""
+    faults = Faults(frame_drop=0.2, blind_s=0.1)
+    a, b = (TrialFaults.draw(faults, 7, RIG.names) for _ in range(2))
+    assert (a.blind_camera, a.blind_window_s) == (b.blind_camera, b.blind_window_s)
+    times = np.arange(0.0, 0.6, 0.005)
+    seen = [[a.lost(c, t) for c in RIG.names] for t in times]
+    assert seen == [[b.lost(c, t) for c in RIG.names] for t in times]
+    lo, hi = a.blind_window_s
+    blind = RIG.names.index(a.blind_camera)
+    inside = [row for t, row in zip(times, seen, strict=True) if lo <= t < hi]
+    assert inside and all(row[blind] for row in inside)
+    assert a.counts.blind_frames == len(inside) and 0 < a.counts.frames_dropped < 2 * len(times)
+
+
+def test_the_world_loses_images_shows_false_balls_and_keeps_torques_within_limits():
+    ball = launch("amateur", 1, 3)[0]
+    lost = TrialWorld(SPEC, RIG, "projected", TrialConfig(faults=Faults(frame_drop=1.0)))
+    lost.reset(ball, 5)
+    assert all(px is None for px in lost.trigger().pixels.values())
+    assert lost.faults.counts.frames_dropped == len(RIG.names)
+
+    false = TrialWorld(SPEC, RIG, "projected", TrialConfig(faults=Faults(outliers=1.0)))
+    clean = TrialWorld(SPEC, RIG, "projected")
+    for w in (false, clean):
+        w.reset(ball, 5)
+    far = []
+    for _ in range(80):  # the ball comes into the cameras' view of the robot's half
+        shown, truth = false.trigger().pixels, clean.cameras.truth(clean.ball().pos)
+        far += [np.hypot(*np.subtract(shown[c], truth[c])) > 20 for c in RIG.names if shown[c] and truth[c]]
+        false.advance()
+        clean.advance()
+    assert len(far) > 10 and all(far)
+
+    noisy = TrialWorld(SPEC, RIG, "projected", TrialConfig(faults=Faults(torque_noise=0.5)))
+    noisy.reset(ball, 5)
+    for _ in range(50):
+        noisy.step()
+        tau = noisy.world.data.ctrl[noisy.driver._act]
+        assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= SPEC.tau_max + 1e-9)
+    assert noisy.faults.counts.torque_steps == 50
+
+
+def test_trials_with_faults_count_them_and_stay_deterministic():
+    """Two runs of one seed with faults give the same trials, and the summary says what was injected."""
+    config = TrialsConfig(n=2, seed=4, camera_mode="projected", faults=Faults(frame_drop=0.2, outliers=0.05))
+    runs = [run_trials(config, progress=False) for _ in range(2)]
+    sig = [[(r.outcome, r.commands, r.faults) for r in run.records] for run in runs]
+    assert sig[0] == sig[1]
+    f = runs[0].summary["faults"]
+    assert f["frame_drop"] == 0.2 and f["injected"]["frames_dropped"] > 0 and f["injected"]["outliers"] > 0
+    assert sum(runs[0].summary["outcomes"].values()) == 2
