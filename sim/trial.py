@@ -8,12 +8,12 @@ Latency model (in sim time): a command caused by the frame triggered at t
 takes effect no earlier than t + perception_s + actuation_s (the camera
 exposure and transfer, detection and triangulation, then the bus and the
 robot controller's cycle). The planner stamps each trajectory with the time
-it should take effect (`t0`); the world applies it at max(t0, that bound).
+it should take effect (`t0`); the world applies it at max(t0, that bound), a late one
+on its own clock (taken up part-way).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -196,16 +196,13 @@ class TrialWorld:
             }
         return FrameData(t, self.seq, None, images)
 
-    def command(self, trajectory: JointTrajectory, caused_by_t: float, keep_clock: bool = False) -> None:
+    def command(self, trajectory: JointTrajectory, caused_by_t: float) -> None:
         """Queue a trajectory caused by the frame triggered at `caused_by_t` [s] (latency model): it acts
-        at its start `t0`, or at `caused_by_t` plus the model's latency if that is later. Lockstep moves a
-        start that early to that instant; with `keep_clock` (real time, where a command arrives when it
-        arrives) the trajectory keeps its own clock and is taken up part-way, where it then is."""
+        at its start `t0`, or at `caused_by_t` plus the model's latency (and the frame's `delay` fault)
+        if that is later; a trajectory late to start keeps its own clock and is taken up part-way,
+        where it then is, as a real arm's controller takes a late command."""
         earliest = caused_by_t + self.config.latency.total_s + self._delay_s.get(caused_by_t, 0.0)
-        due = max(trajectory.t0, earliest)
-        if trajectory.t0 < earliest - 1e-9 and not keep_clock:
-            trajectory = dataclasses.replace(trajectory, t0=earliest)
-        self.pending.append((due, trajectory))
+        self.pending.append((max(trajectory.t0, earliest), trajectory))
         self.pending.sort(key=lambda p: p[0])
 
     def advance(self) -> None:

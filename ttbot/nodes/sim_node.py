@@ -250,7 +250,7 @@ class SimNode:
                 cause = [p.seq for a, p in plans if a <= arrival and p.trial == trial]
                 if cause:
                     command_frame.append((cause[-1], arrival))
-                w.command(traj, w.t, keep_clock=True)
+                w.command(traj, w.t)
                 rec.commands += 1
             w.step()
             rt.steps += 1
