@@ -273,7 +273,7 @@ def run_chunk(
                     records.append(sim.run_trial(i + 1, ball, seed, target, on_frame))
                 nodes.check()
                 if progress is not None:
-                    progress.put(1)
+                    progress.put(records[-1])  # each finished trial, as it finishes
         finally:
             elapsed = time.perf_counter() - t0
             parts = nodes.close(sim)
@@ -336,8 +336,8 @@ class _Ticker:
     def __init__(self, bar: Any) -> None:
         self.bar = bar
 
-    def put(self, k: int) -> None:
-        self.bar.update(k)
+    def put(self, record: TrialRecord) -> None:
+        self.bar.update(1)
 
 
 def summarize(
