@@ -18,7 +18,17 @@ from collections.abc import Sequence
 from ttbot import __version__
 from ttbot.errors import InputError, TTBotError
 
-COMMAND_MODULES = ("sim", "robots", "perception", "prediction", "identify", "planning", "trials", "deploy")
+COMMAND_MODULES = (
+    "sim",
+    "robots",
+    "perception",
+    "prediction",
+    "identify",
+    "planning",
+    "trials",
+    "campaign",
+    "deploy",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
