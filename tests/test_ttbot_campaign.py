@@ -208,8 +208,8 @@ def test_the_campaign_command_writes_its_table_plot_and_trials(local_run):
 
 
 def test_a_campaign_started_again_plays_only_the_missing_trials(local_run, tmp_path):
-    """The first cell's file holds one trial (and a line cut short): the campaign plays the other three,
-    keeps that one as it was, and ends with the full run's trials."""
+    """The first cell's file holds one trial (and a line cut short): the campaign plays the other three
+    (one a chunk), keeps that one as it was, and ends with the full run's trials; no message is lost."""
     path, full, _ = local_run
     cells = load_campaign(path)
     first = full / "trials" / f"{cells[0].id}.jsonl"
@@ -217,8 +217,9 @@ def test_a_campaign_started_again_plays_only_the_missing_trials(local_run, tmp_p
     header, trial = lines[0], next(line for line in lines if line.startswith('{"trial": {"index": 1,'))
     (tmp_path / "trials").mkdir()
     (tmp_path / "trials" / first.name).write_text(f"{header}\n{trial}\n" + '{"trial": {"index": 2, "ba')
-    result = run_campaign(cells, out=tmp_path, workers=2, progress=False)
+    result = run_campaign(cells, out=tmp_path, workers=2, max_chunk=1, progress=False)
     assert result.trials_run == 3 and result.trials_kept == 1
+    assert all(c.summary["messages"]["lost"] == 0 for c in result.cells)
     assert signature(tmp_path) == signature(full)
     lines = (tmp_path / "trials" / first.name).read_text().splitlines()
     assert [line for line in lines if line.startswith('{"trial": {"index": 1,')] == [

@@ -13,11 +13,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sim.ball import Ball
 from ttbot.campaign.executors import Executor, LocalExecutor, RayExecutor, exit_on_sigterm
 from ttbot.campaign.grid import Cell
 from ttbot.campaign.store import Kept, TrialStore, record_from_dict
 from ttbot.nodes.sim_node import TrialRecord
-from ttbot.transport import merge_summaries
 from ttbot.trials import incoming_balls, summarize
 
 MAX_CHUNK = 25  # trials per chunk at most: a chunk pays its set-up (world, nodes, sessions) once [-]
@@ -95,7 +95,7 @@ def run_campaign(
     previous = signal.signal(signal.SIGTERM, exit_on_sigterm) if on_main else None  # unwind, stop workers
     aborted, played = True, 0
     try:
-        balls = {c.id: incoming_balls(c.config) for c in cells}
+        balls = _balls(cells)
         kept = {c.id: store.load(c, balls[c.id]) for c in cells}
         missing = {
             c.id: [i for i in range(len(balls[c.id])) if i + 1 not in kept[c.id].records] for c in cells
@@ -167,10 +167,36 @@ def run_campaign(
     )
 
 
+def _balls(cells: list[Cell]) -> dict[str, list[Ball]]:
+    """Each cell's incoming balls, launched once for all the cells that share them (launching shoots
+    every ball through the world, ~0.1 s each)."""
+    launched: dict[tuple[str, str, int, int], list[Ball]] = {}
+    out = {}
+    for c in cells:
+        key = (c.config.distribution, c.config.balls, c.config.n, c.config.seed)
+        if key not in launched:
+            launched[key] = incoming_balls(c.config)
+        out[c.id] = launched[key]
+    return out
+
+
 def _rekey(messages: dict[str, Any], chunk_prefix: str, prefix: str) -> dict[str, Any]:
     """A chunk's message counts under the campaign's prefix (`tt/<cell>/3/arm/state` -> `tt/arm/state`)."""
     n = len(chunk_prefix)
     return {(prefix + k[n:] if k.startswith(chunk_prefix + "/") else k): v for k, v in messages.items()}
+
+
+def _add_chunks(parts: list[dict[str, dict[str, int]]]) -> dict[str, dict[str, int]]:
+    """The message counts of chunks, each its own network: what was published, received, malformed and
+    lost adds up (each chunk counted its losses); subscribers are per chunk (`merge_summaries` adds the
+    parts of one network, where every subscriber hears every publisher)."""
+    total: dict[str, dict[str, int]] = {}
+    for part in parts:
+        for key, row in part.items():
+            acc = total.setdefault(key, dict.fromkeys(row, 0))
+            for k, v in row.items():
+                acc[k] = max(acc.get(k, 0), v) if k.endswith("subscribers") else acc.get(k, 0) + v
+    return dict(sorted(total.items()))
 
 
 def _cell_result(cell: Cell, kept: Kept) -> CellResult:
@@ -178,7 +204,7 @@ def _cell_result(cell: Cell, kept: Kept) -> CellResult:
     their end (a chunk cut short left its trials, not its counts): trials/s per worker, set-up excluded."""
     records = [kept.records[i] for i in sorted(kept.records)]
     play_s = sum(c["play_s"] for c in kept.chunks)
-    summary = summarize(records, merge_summaries(c["messages"] for c in kept.chunks), play_s, cell.config)
+    summary = summarize(records, _add_chunks([c["messages"] for c in kept.chunks]), play_s, cell.config)
     summary["trials_per_s"] = sum(len(c["trials"]) for c in kept.chunks) / play_s if play_s > 0 else None
     summary["config"] = cell.options
     return CellResult(cell=cell, records=records, summary=summary)
