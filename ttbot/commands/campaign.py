@@ -138,6 +138,9 @@ def print_table(summary: dict[str, Any]) -> None:
     widths = [max(len(r[i]) for r in rows) for i in range(len(head) + 1)]
     for r in rows:
         print("  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip())
+    if not summary["trials_run"]:
+        print(f"nothing left to play: all {summary['trials_kept']} trials were kept")
+        return
     print(
         f"{summary['trials_run']} trials played ({summary['trials_kept']} kept from before) by "
         f"{summary['workers']} {summary['executor']} workers: {_num(summary['trials_per_s'])} trials/s "
@@ -151,14 +154,14 @@ def write_table(summary: dict[str, Any], folder: Path) -> None:
 
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "campaign.json").write_text(json.dumps(summary, indent=2))
-    options = sorted({k for c in summary["cells"] for k in c["config"]})
+    options = sorted({k for c in summary["cells"] for k in c["config"]})  # columns config.<option>
     with (folder / "campaign.csv").open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(
             [
                 "cell",
                 "label",
-                *options,
+                *[f"config.{k}" for k in options],
                 "n",
                 "counted",
                 "invalid_incoming",
@@ -223,7 +226,9 @@ def plot(summary: dict[str, Any], path: Path) -> None:
                            textcoords="offset points", ha="center", fontsize=8, color=colour)  # fmt: skip
     rates.set_yticks(y, labels, fontsize=8)
     rates.set_xlabel("rate [%], 95 % Wilson interval")
-    rates.set_xlim(-1, 101)
+    lows = [100 * c[f"{key}_ci95"][0] for c in cells for key in RATES if c[key] is not None]
+    left = 10 * ((min(lows) - 5) // 10) if lows and min(lows) > 10 else -1  # room for every interval
+    rates.set_xlim(left, 101)
     rates.grid(axis="x", alpha=0.3)
     rates.legend(loc="lower left", fontsize=8)
     rates.set_title("Hit and return rates")
