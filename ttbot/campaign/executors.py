@@ -88,6 +88,8 @@ def _init_worker(sink: Any) -> None:
 
 
 def exit_on_sigterm(signum: int, frame: Any) -> None:
+    """SIGTERM unwinds like Ctrl-C (as `SystemExit`), so that `finally` blocks stop workers and close
+    nodes and sessions instead of leaving them orphaned."""
     raise SystemExit(128 + signum)
 
 
