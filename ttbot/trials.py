@@ -386,7 +386,7 @@ def _play(
                 records.append(sim.run_trial(i + 1, ball, seed, target, on_frame))
             nodes.check()
             if progress is not None:
-                progress.put(1)
+                progress.put(records[-1])  # each finished trial, as it finishes
     except TransportError as exc:
         log.error("trials: stopping after %d trials: %s", len(records), exc)
         return time.perf_counter() - t0, exc
@@ -495,8 +495,8 @@ class _Ticker:
     def __init__(self, bar: Any) -> None:
         self.bar = bar
 
-    def put(self, k: int) -> None:
-        self.bar.update(k)
+    def put(self, record: TrialRecord) -> None:
+        self.bar.update(1)
 
 
 def summarize(
