@@ -84,6 +84,8 @@ def test_the_shipped_campaign_is_a_four_cell_grid():
         ("[base]\nworkers = 2\n", "base.workers"),
         ("[base]\nballs = 'b.jsonl'\n[grid]\ndistribution = ['amateur']\n", "balls and distribution"),
         ("n = [\n", "not valid TOML"),
+        ("[base]\nfaults = 'frame_drop=0.1'\n", "base.faults"),
+        ("[grid]\nfaults = [['frame_drop=2']]\n", "grid.faults[0]"),
     ],
 )
 def test_a_bad_campaign_file_is_one_line_naming_file_and_key(tmp_path, capsys, text, where):
@@ -95,6 +97,14 @@ def test_a_bad_campaign_file_is_one_line_naming_file_and_key(tmp_path, capsys, t
     captured = capsys.readouterr()
     assert captured.out == ""
     assert captured.err.count("\n") == 1 and str(path) in captured.err and where in captured.err
+
+
+def test_faults_are_a_grid_axis_like_any_option(tmp_path):
+    """`faults` takes `--fault`'s items; each set of faults is its own cell, with its own id."""
+    cells = load_campaign(write(tmp_path, "n = 2\n[grid]\nfaults = [[], ['frame_drop=0.1', 'blind=0.2']]\n"))
+    assert [c.config.faults.as_dict()["frame_drop"] for c in cells] == [0.0, 0.1]
+    assert cells[1].config.faults.blind_s == 0.2 and cells[1].label == "faults=frame_drop=0.1,blind=0.2"
+    assert cells[0].label == "faults=none" and cells[0].id != cells[1].id
 
 
 def test_cell_ids_name_what_decides_the_trials(tmp_path):

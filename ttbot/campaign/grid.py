@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sim.faults import Faults
 from ttbot.config import read_mapping
 from ttbot.errors import ConfigError, TTBotError
 from ttbot.trials import TrialsConfig
@@ -26,7 +27,7 @@ CELL_OPTIONS = tuple(f.name for f in dataclasses.fields(TrialsConfig) if f.name 
 FILE_OPTIONS = ("balls", "rig")  # paths, relative to the campaign file's folder
 FILE_KEYS = ("n", "seed", "base", "grid")
 BALL_MODEL_ENV = "TTBOT_BALL_MODEL"  # prediction.coefficients.BALL_MODEL_ENV, not imported: that loads it
-_DEFAULTS = {f.name: f.default for f in dataclasses.fields(TrialsConfig)}
+_DEFAULTS = {f.name: getattr(TrialsConfig(), f.name) for f in dataclasses.fields(TrialsConfig)}
 _KINDS = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
 
 
@@ -108,6 +109,13 @@ def _value(path: Path, where: str, key: str, value: Any) -> Any:
     """Option `key`'s `value`, of its default's type (a list for a tuple), checked as `TrialsConfig`
     checks it; a distribution, robot, ball or rig file it names must exist."""
     default = _DEFAULTS[key]
+    if key == "faults":  # `--fault`'s items: faults = ["frame_drop=0.1", "blind=0.1"]
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"{path}: {where} = {value!r}: must be a list like [\"frame_drop=0.1\"]")
+        try:
+            return Faults.parse(value)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {where}: {exc}") from exc
     if isinstance(default, tuple):
         fits = isinstance(value, list) and (
             not default
@@ -165,6 +173,8 @@ def _resolve(path: Path, key: str, value: Any) -> Any:
 
 
 def _show(value: Any) -> str:
+    if isinstance(value, Faults):
+        return ",".join(f"{k}={v:g}" for k, v in value.as_dict().items() if v) or "none"
     return ",".join(f"{v:g}" for v in value) if isinstance(value, tuple) else str(value)
 
 
@@ -178,6 +188,7 @@ def cell_id(config: TrialsConfig) -> str:
             identity[key] = _digest(identity[key])
     model = os.environ.get(BALL_MODEL_ENV, "")
     identity["ball_model"] = _digest(model) if model else "shipped"
+    identity["faults"] = config.faults.as_dict()
     text = json.dumps(identity, sort_keys=True, default=list)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
