@@ -43,12 +43,20 @@ def main() -> None:
         err = [[100 * (p[1] - p[2]) for p in points], [100 * (p[3] - p[1]) for p in points]]
         ax.errorbar(x, y, yerr=err, marker="o", capsize=3)
         ax.set_title(name)
-        ax.set_xlabel({"blind": "seconds blind", "delay": "ms"}.get(name, "level"))
+        units = {
+            "blind": "seconds blind",
+            "delay": "largest extra latency [ms]",
+            "torque_noise": "std / limit",
+        }
+        ax.set_xlabel(units.get(name, "probability"))
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("returned [%] (95 % CI)")
     axes[0][0].set_ylim(0, 102)
     n = runs[0]["n"]
-    fig.suptitle(f"return rate against each fault's level ({n} amateur balls per point)", fontsize=10)
+    fig.suptitle(
+        f"return rate against each fault's level ({n} amateur balls per point, projected cameras)",
+        fontsize=10,
+    )
     fig.tight_layout()
     fig.savefig(args.out, dpi=110)
     print(f"wrote {args.out}")
