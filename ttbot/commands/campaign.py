@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Any
 
+from ttbot.commands.trials import check_output_folder
 from ttbot.errors import InputError
 
 RATES = ("hit_rate", "return_rate")
@@ -71,7 +71,7 @@ def _campaign(args: argparse.Namespace) -> int:
     if args.workers < 0 or args.chunk < 0:
         raise InputError("--workers and --chunk must be >= 0 (0: the default)")
     if args.out:
-        _check_out_folder(args.out)
+        check_output_folder(args.out, "--out")
     cells = load_campaign(args.file, zenoh_config=args.zenoh_config, prefix=args.prefix)
     out = Path(args.out) if args.out else None
     try:
@@ -97,16 +97,6 @@ def _campaign(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary))
     return 0
-
-
-def _check_out_folder(folder: str) -> None:
-    """Refuse an `--out` path where the folder cannot be made, before any trial runs."""
-    path = Path(folder)
-    existing = next(p for p in (path, *path.parents) if p.exists())
-    if not existing.is_dir():
-        raise InputError(f"--out {folder}: {existing} is a file; name a folder (made if missing)")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise InputError(f"--out {folder}: cannot write in {existing}")
 
 
 def _pct(rate: float | None, ci: list[float]) -> str:

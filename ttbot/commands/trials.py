@@ -98,14 +98,14 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
     r.set_defaults(func=_run_node)
 
 
-def _check_report_folder(folder: str) -> None:
-    """Refuse a `--report` path where the report's folder cannot be made, before any trial runs."""
+def check_output_folder(folder: str, option: str = "--report") -> None:
+    """Refuse an output folder (`option`'s) that cannot be made or written in, before any trial runs."""
     path = Path(folder)
     existing = next(p for p in (path, *path.parents) if p.exists())
     if not existing.is_dir():
-        raise InputError(f"--report {folder}: {existing} is a file; name a folder (made if missing)")
+        raise InputError(f"{option} {folder}: {existing} is a file; name a folder (made if missing)")
     if not os.access(existing, os.W_OK | os.X_OK):
-        raise InputError(f"--report {folder}: cannot write in {existing}")
+        raise InputError(f"{option} {folder}: cannot write in {existing}")
 
 
 def _trials(args: argparse.Namespace) -> int:
@@ -113,7 +113,7 @@ def _trials(args: argparse.Namespace) -> int:
     from ttbot.trials import TrialsConfig, run_trials
 
     if args.report:
-        _check_report_folder(args.report)
+        check_output_folder(args.report)
     config = TrialsConfig(
         n=args.n,
         seed=args.seed,
