@@ -61,10 +61,16 @@ class TrialsConfig:
     timeout_s: float = 60.0
     ball_spread: bool = False
     realtime: bool = False
+    record: str = ""  # folder of MCAP recordings, one per worker ("" = none; ttbot.recording)
+    live: bool = False  # serve the trials to the Foxglove app, on 127.0.0.1:live_port + worker
+    live_port: int = 8765  # 0 = any free port (printed on stderr)
+    image_every: int = 10  # recorded / served camera images: every Nth frame [-]
+    record_images: bool = False  # also keep every frame's images in the recorded FrameSets (large)
 
     def __post_init__(self) -> None:
         check(self.n >= 1, self, "n", "at least 1", self.n)
         check(self.workers >= 1, self, "workers", "at least 1", self.workers)
+        check(self.image_every >= 1, self, "image_every", "at least 1", self.image_every)
         check(
             self.camera_mode in ("projected", "drawn", "rendered"),
             self,
@@ -245,8 +251,13 @@ def run_chunk(
     prefix = config.prefix if config.workers == 1 else f"{config.prefix}/w{worker}"
     port = None if config.zenoh_config else free_loopback_port()
     session = open_session(config.zenoh_config or None, listen=[f"tcp/127.0.0.1:{port}"])
+    recorder = None
     try:
         bus = Bus(session, prefix=prefix)
+        if config.record or config.live:  # its own session, on the bus before the nodes
+            from ttbot.recording.recorder import trials_recorder
+
+            recorder = trials_recorder(config, prefix, port, worker)
         # real time: the nodes' own compute and transport are the perception latency; the arm's stays
         perception_s = 0.0 if config.realtime else config.perception_latency_s
         latency = LatencyModel(perception_s=perception_s, actuation_s=config.actuation_latency_s)
@@ -270,7 +281,10 @@ def run_chunk(
                 if config.realtime:
                     records.append(sim.run_trial_realtime(i + 1, ball, seed, target))
                 else:
-                    records.append(sim.run_trial(i + 1, ball, seed, target, on_frame))
+                    hook = recorder.frame_hook(i + 1, on_frame) if recorder is not None else on_frame
+                    records.append(sim.run_trial(i + 1, ball, seed, target, hook))
+                if recorder is not None:
+                    recorder.trial_done(records[-1])
                 nodes.check()
                 if progress is not None:
                     progress.put(1)
@@ -280,6 +294,8 @@ def run_chunk(
             world.close()
         return records, merge_summaries([bus.summary(), *parts]), elapsed
     finally:
+        if recorder is not None:
+            recorder.close()
         session.close()
 
 

@@ -53,6 +53,33 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
         "(default: lockstep, deterministic)",
     )
     p.add_argument("--video", default="", help="render the trials from a broadcast camera to this MP4 file")
+    p.add_argument(
+        "--record",
+        default="",
+        metavar="DIR",
+        help="record every Zenoh message, the ground truth and Foxglove's scene views into "
+        "DIR/trials-w<worker>.mcap (one file per worker, every trial in it)",
+    )
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help="serve the trials to the Foxglove app as they run (WebSocket on 127.0.0.1:--live-port)",
+    )
+    p.add_argument(
+        "--live-port", type=int, default=8765, help="the live server's port (default 8765, 0: any)"
+    )
+    p.add_argument(
+        "--record-images",
+        action="store_true",
+        help="keep every camera frame's images in the recorded FrameSets, as they crossed Zenoh (drawn: "
+        "~280 MB a trial; default: left out, every Nth frame as a JPEG)",
+    )
+    p.add_argument(
+        "--image-every",
+        type=int,
+        default=10,
+        help="record / serve every Nth camera frame as an image (default 10)",
+    )
     p.add_argument("--json", action="store_true", help="print the statistics as one JSON object, last line")
     p.set_defaults(func=_trials)
 
@@ -104,6 +131,11 @@ def _trials(args: argparse.Namespace) -> int:
         prefix=args.prefix,
         ball_spread=args.ball_spread,
         realtime=args.realtime,
+        record=args.record,
+        live=args.live,
+        live_port=args.live_port,
+        image_every=args.image_every,
+        record_images=args.record_images,
     )
     if args.video:  # the trials are played once, in this process, and filmed
         from ttbot.video import record_video
