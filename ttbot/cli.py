@@ -18,7 +18,9 @@ from collections.abc import Sequence
 from ttbot import __version__
 from ttbot.errors import InputError, TTBotError
 
+COMMAND_MODULES: tuple[str, ...]  # the modules of ttbot.commands, in --help order
 COMMAND_MODULES = ("sim", "robots", "perception", "prediction", "identify", "planning", "trials", "deploy")
+COMMAND_MODULES += ("record",)  # ttbot record, replay, view
 
 
 def build_parser() -> argparse.ArgumentParser:

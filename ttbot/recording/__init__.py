@@ -29,5 +29,6 @@ recorded trial with matplotlib. `format` holds what writer and readers share.
 
 from ttbot.recording.format import read_messages, trial_spans
 from ttbot.recording.recorder import Recorder, RecorderConfig
+from ttbot.recording.replay import replay
 
-__all__ = ["Recorder", "RecorderConfig", "read_messages", "trial_spans"]
+__all__ = ["Recorder", "RecorderConfig", "read_messages", "replay", "trial_spans"]
