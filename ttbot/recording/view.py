@@ -130,14 +130,16 @@ def plot_trial(rec: RecordedTrial, out: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=(13, 5.6))
-    ax = fig.add_subplot(1, 2, 1, projection="3d")
-    side = fig.add_subplot(1, 2, 2)
+    fig = plt.figure(figsize=(14, 6))
+    grid = fig.add_gridspec(1, 2, width_ratios=(1.35, 1))
+    ax = fig.add_subplot(grid[0], projection="3d")
+    side = fig.add_subplot(grid[1])
     _table(ax, side)
     truth = np.array(rec.truth).reshape(-1, 3)
     obs = np.array(rec.observations).reshape(-1, 3)
     contact_t = _contact_time(rec)
-    with_samples = [p for p in rec.predictions if p.times.size]
+    # the incoming flight's predictions, those the planner planned on
+    with_samples = [p for p in rec.predictions if p.times.size and (contact_t is None or p.t < contact_t)]
     picks = (
         sorted({int(k) for k in np.linspace(0, len(with_samples) - 1, PATHS_DRAWN).round()})
         if with_samples
@@ -150,9 +152,8 @@ def plot_trial(rec: RecordedTrial, out: str | Path) -> Path:
         label = "predicted paths (light: early)" if n == len(picks) - 1 else None
         ax.plot(*p.samples.T, color=shade, lw=1.0, label=label)
         side.plot(p.samples[:, 0], p.samples[:, 2], color=shade, lw=1.0, label=label)
-    before = [p for p in with_samples if contact_t is None or p.t < contact_t]
-    if before:
-        p = before[-1]
+    if with_samples:
+        p = with_samples[-1]
         sigma_z = np.sqrt(np.maximum(position_covariances(p, p.times)[:, 2, 2], 0.0))
         z = p.samples[:, 2]
         side.fill_between(
@@ -163,12 +164,12 @@ def plot_trial(rec: RecordedTrial, out: str | Path) -> Path:
             alpha=0.2,
             label=f"{SIGMAS:.0f}-sigma band, last prediction before contact",
         )
-    if len(truth):
-        ax.plot(*truth.T, color="darkorange", lw=2.2, label="ball, true path")
-        side.plot(truth[:, 0], truth[:, 2], color="darkorange", lw=2.2, label="ball, true path")
     if len(obs):
-        ax.scatter(*obs.T, s=4, color="royalblue", label="observed")
-        side.scatter(obs[:, 0], obs[:, 2], s=4, color="royalblue", label="observed")
+        ax.scatter(*obs.T, s=2, color="royalblue", alpha=0.5, label="observed")
+        side.scatter(obs[:, 0], obs[:, 2], s=2, color="royalblue", alpha=0.5, label="observed")
+    if len(truth):
+        ax.plot(*truth.T, color="darkorange", lw=1.8, label="ball, true path")
+        side.plot(truth[:, 0], truth[:, 2], color="darkorange", lw=1.8, label="ball, true path")
     planned = [p for p in rec.plans if not math.isnan(p.hit_t)]
     if planned:
         hit = np.array(planned[-1].hit_pos)
@@ -182,13 +183,16 @@ def plot_trial(rec: RecordedTrial, out: str | Path) -> Path:
     outcome = rec.outcome["outcome"] if rec.outcome else "?"
     when = f", arm at t = {contact_t:.3f} s" if contact_t is not None else ""
     fig.suptitle(f"recorded trial {rec.trial}: {outcome}{when}")
-    ax.set(
-        xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", xlim=(-2.4, 1.4), ylim=(-1.0, 1.0), zlim=(-0.1, 1.0)
-    )
-    ax.set_box_aspect((3.8, 2.0, 1.1))
-    ax.view_init(elev=22, azim=-60)
+    ax.set(xlim=(-2.4, 1.4), ylim=(-0.9, 0.9), zlim=(-0.1, 1.0))
+    ax.set_xlabel("x [m]", labelpad=10)
+    ax.set_ylabel("y [m]", labelpad=6)
+    ax.set_zlabel("z [m]")
+    ax.set_box_aspect((3.8, 1.8, 1.1), zoom=1.25)
+    ax.view_init(elev=24, azim=-62)
     ax.legend(loc="upper left", fontsize=7)
     side.set(xlabel="x [m]", ylabel="z [m]", xlim=(-2.4, 1.4), ylim=(-0.1, 1.0), title="side view")
+    side.yaxis.set_label_position("right")  # clear of the 3D view's z axis
+    side.yaxis.tick_right()
     side.set_aspect("equal")
     side.legend(loc="upper right", fontsize=7)
     fig.tight_layout()
