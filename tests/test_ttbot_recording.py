@@ -18,6 +18,7 @@ import struct
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -44,6 +45,7 @@ from ttbot.trials import TrialsConfig, run_trials, trial_seed
 
 SEED = 11
 PLANNER_KEYS = ("tt/arm/command", "tt/plan/summary", "tt/ack/planner")  # what the planner publishes
+PING = "tt/test/ping"  # the tests' own key, to learn when a subscription has reached a session
 
 
 @pytest.fixture(scope="module")
@@ -176,6 +178,17 @@ def test_foxglove_channels_are_well_known_schemas_that_agree_with_the_raw_messag
     assert len(list(read_messages(path, [fmt.SCENE_PREDICTION]))) == n_pred
 
 
+def take(q, n: int, node: threading.Thread, timeout_s: float = 60.0) -> list:
+    """Up to `n` messages of a queue, while the node that sends them is alive, within `timeout_s`."""
+    out: list = []
+    end = time.monotonic() + timeout_s
+    while len(out) < n and node.is_alive() and time.monotonic() < end:
+        msg = q.get(timeout=0.2)
+        if msg is not None:
+            out.append(msg)
+    return out
+
+
 def test_replay_to_a_fresh_planner_reproduces_the_recorded_plans(recorded):
     """Everything but the planner's own keys, replayed to a new planner node, gives the commands and plan
     summaries the recorded planner sent (plan times aside)."""
@@ -191,6 +204,8 @@ def test_replay_to_a_fresh_planner_reproduces_the_recorded_plans(recorded):
         commands = watch.queue("command", JointTrajectory)
         plans = watch.queue("plan", PlanSummary)
         ready = watch.queue("heartbeat", Heartbeat)
+        pings = watch.queue(PING.removeprefix("tt/"), Heartbeat)
+        ping_until(node_session, lambda: pings.get(timeout=0) is not None)  # the hub will hear the planner
         planner = PlannerNode(Bus(node_session), recorded_node_config(path))
         worker = threading.Thread(target=planner.run, args=(stop,), daemon=True)
         worker.start()
@@ -198,8 +213,8 @@ def test_replay_to_a_fresh_planner_reproduces_the_recorded_plans(recorded):
         assert ready.get(timeout=30) is not None
         put = replay(path, hub, speed=math.inf, exclude=PLANNER_KEYS)
         assert not any(k in put for k in PLANNER_KEYS) and put["tt/ball/prediction"] > 0
-        got_cmds = [commands.get(timeout=30) for _ in want_cmds]
-        got_plans = [plans.get(timeout=30) for _ in want_plans]
+        got_cmds = take(commands, len(want_cmds), worker)
+        got_plans = take(plans, len(want_plans), worker)
     finally:
         stop.set()
         node_session.close()
@@ -231,19 +246,21 @@ def hub():
     session.close()
 
 
-PING = "tt/test/ping"
-
-
-def heard(recorder: Recorder, session) -> None:
-    """Ping the recorder from `session` until it hears one: its subscription has then reached the session
-    (a put before may reach nobody, even once the publisher sees a match)."""
+def ping_until(session, heard: Callable[[], bool]) -> None:
+    """Put pings on `PING` from `session` until `heard()`: a subscription has then reached the session (a
+    put before may reach nobody, even once the publisher sees a match)."""
     ping = session.declare_publisher(PING)
     end = time.monotonic() + 10
-    while recorder.counts[PING] == 0 and time.monotonic() < end:
+    while not heard():
+        assert time.monotonic() < end, f"no subscriber heard {PING}"
         ping.put(messages.encode(Heartbeat(t=0.0, node="test", seq=0, status="ping")))
         time.sleep(0.02)
     ping.undeclare()
-    assert recorder.counts[PING] > 0, "the recorder never heard the session"
+
+
+def heard(recorder: Recorder, session) -> None:
+    """Wait until the recorder's subscription has reached `session`."""
+    ping_until(session, lambda: recorder.counts[PING] > 0)
 
 
 def not_pings(recorded_messages):

@@ -103,7 +103,7 @@ class Recorder:
         self.counts: Counter[str] = Counter()
         self.port: int | None = None
         self.context = foxglove.Context()
-        self._raw: dict[tuple[str, str], foxglove.Channel] = {}
+        self._raw: dict[tuple[str, type | None], foxglove.Channel] = {}  # per key and class
         self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue()
         self._last_arrival = time.monotonic()
         self._error: BaseException | None = None
@@ -239,9 +239,9 @@ class Recorder:
 
     def _channel(self, key: str, cls: type | None) -> foxglove.Channel:
         """The raw channel of `cls` messages on `key` (`cls` None: payloads that did not decode)."""
-        name, data = fmt.ttbot_schema(cls) if cls is not None else (fmt.UNDECODABLE_SCHEMA, b"")
-        channel = self._raw.get((key, name))
+        channel = self._raw.get((key, cls))
         if channel is None:
+            name, data = fmt.ttbot_schema(cls) if cls is not None else (fmt.UNDECODABLE_SCHEMA, b"")
             topic = key if cls is not None else f"ttbot/undecodable/{key}"
             metadata = {fmt.KEY_METADATA: key}
             if cls is FrameSet:
@@ -253,7 +253,7 @@ class Recorder:
                 context=self.context,
                 metadata=metadata,
             )
-            self._raw[(key, name)] = channel
+            self._raw[(key, cls)] = channel
         return channel
 
     # ---------------------------------------------------------------- the end
