@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ttbot.errors import InputError
+
 
 def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
     """Add `ttbot record`, `ttbot replay` and `ttbot view`."""
@@ -74,6 +76,8 @@ def _record(args: argparse.Namespace) -> int:
 
     from ttbot.recording import Recorder, RecorderConfig
 
+    if not (args.out or args.live):
+        raise InputError("ttbot record: nowhere to record to; give --out FILE.mcap, --live, or both")
     config = RecorderConfig(
         keys=args.keys,
         out=args.out,
