@@ -14,7 +14,8 @@ the app draws, every entity in the world frame (`world`):
   directions;
 * `PlanSummary`: the planned hit point and racket velocity (an arrow of the
   distance covered in 0.1 s) on `/scene/plan`; `TrialInfo`: the landing
-  target there; `JointTrajectory`: the racket's path along the swing;
+  target there, the last trial's plan cleared; `JointTrajectory`: the
+  racket's path along the swing;
 * `JointState`: the arm's link frames on `/tf` (each URDF link in its parent
   link, by the arm's Pinocchio kinematics) and the racket's blade on
   `/scene/racket`;
@@ -157,21 +158,7 @@ class SceneWriter:
         elif isinstance(msg, FrameSet):
             self._images(msg, log_time)
         elif isinstance(msg, TrialInfo):
-            x, y = msg.target
-            self.log_line(log_time, "info", f"trial {msg.trial}: target ({x:.2f}, {y:.2f}) m", "sim")
-            target = fg.SceneEntity(
-                timestamp=self._stamp(log_time),
-                frame_id=fmt.WORLD_FRAME,
-                id="target",
-                cylinders=[
-                    fg.CylinderPrimitive(
-                        pose=self._pose((x, y, 0.001)),
-                        size=fg.Vector3(x=0.2, y=0.2, z=0.002),
-                        color=self._color("target"),
-                    )
-                ],
-            )
-            self._entities(fmt.SCENE_PLAN, log_time, [target])
+            self._trial(msg, log_time)
         elif isinstance(msg, TrialEvent):
             x, y, z = msg.pos
             text = f"t = {msg.t:.3f} s: {msg.kind} at ({x:.3f}, {y:.3f}, {z:.3f}) m"
@@ -202,6 +189,33 @@ class SceneWriter:
         )
 
     # ------------------------------------------------------------------ one per message class
+
+    def _trial(self, info: TrialInfo, log_time: int) -> None:
+        """A new trial: its target on the table; the last trial's hit point and swing cleared."""
+        x, y = info.target
+        self.log_line(log_time, "info", f"trial {info.trial}: target ({x:.2f}, {y:.2f}) m", "sim")
+        stamp = self._stamp(log_time)
+        target = fg.SceneEntity(
+            timestamp=stamp,
+            frame_id=fmt.WORLD_FRAME,
+            id="target",
+            cylinders=[
+                fg.CylinderPrimitive(
+                    pose=self._pose((x, y, 0.001)),
+                    size=fg.Vector3(x=0.2, y=0.2, z=0.002),
+                    bottom_scale=1.0,
+                    top_scale=1.0,
+                    color=self._color("target"),
+                )
+            ],
+        )
+        cleared = [
+            fg.SceneEntityDeletion(timestamp=stamp, type=fg.SceneEntityDeletionType.MatchingId, id=entity)
+            for entity in ("hit", "swing")
+        ]
+        self._scene[fmt.SCENE_PLAN].log(
+            fg.SceneUpdate(deletions=cleared, entities=[target]), log_time=log_time
+        )
 
     def _prediction(self, p: BallPrediction, log_time: int) -> None:
         if not p.times.size:
