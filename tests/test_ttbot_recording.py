@@ -24,10 +24,11 @@ import cv2
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from scipy.spatial.transform import Rotation
 
 import robots
 from perception.observation import BallObservation
-from prediction.types import BallPrediction
+from prediction.types import BallPrediction, BallState
 from robots.kinematics import ArmKinematics
 from robots.trajectory import JointState, JointTrajectory
 from sim.referee import TrialEvent
@@ -39,6 +40,7 @@ from ttbot.nodes.perception_node import encode_image
 from ttbot.nodes.planner_node import PlannerNode
 from ttbot.recording import Recorder, RecorderConfig, read_messages, replay, trial_spans
 from ttbot.recording import format as fmt
+from ttbot.recording.scene import ellipsoid, position_covariances, quaternion
 from ttbot.recording.view import load_trial, plot_trial, world_poses
 from ttbot.transport import Bus, free_loopback_port, open_session
 from ttbot.trials import TrialsConfig, run_trials, trial_seed
@@ -483,3 +485,36 @@ def test_record_and_replay_commands_round_trip_a_live_network(hub, tmp_path):
         listener.close()
     assert codes == [0]
     assert replayed == recorded_seqs
+
+
+def test_uncertainty_ellipsoids_follow_the_propagated_covariance():
+    """The position covariance at the estimate's time is its own, grows with dt^2 times the velocity's;
+    the 2-sigma ellipsoid's full axes are 4 sigma along the covariance's eigenvectors, a proper rotation."""
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(9, 9))
+    cov = a @ a.T * 1e-4
+    state = BallState(t=1.0, pos=np.zeros(3), vel=np.zeros(3), spin=np.zeros(3))
+    times = np.array([1.0, 1.5])
+    pred = BallPrediction(
+        t=1.0,
+        seq=1,
+        state=state,
+        cov=cov,
+        times=times,
+        samples=np.zeros((2, 3)),
+        sample_vel=np.zeros((2, 3)),
+        bounce_t=math.nan,
+        bounce_pos=np.full(3, np.nan),
+        crossing_t=math.nan,
+        crossing_pos=np.full(3, np.nan),
+        model="physics",
+        version="physics-1",
+    )
+    p0, p1 = position_covariances(pred, times)
+    np.testing.assert_allclose(p0, cov[:3, :3])
+    j = np.hstack([np.eye(3), 0.5 * np.eye(3)])  # d pos(t) / d (pos, vel) at dt = 0.5 s
+    np.testing.assert_allclose(p1, j @ cov[:6, :6] @ j.T, atol=1e-15)
+    axes, rot = ellipsoid(p1)
+    assert np.isclose(np.linalg.det(rot), 1.0)
+    np.testing.assert_allclose(rot @ np.diag((axes / 4.0) ** 2) @ rot.T, p1, atol=1e-12)
+    np.testing.assert_allclose(Rotation.from_quat(quaternion(rot)).as_matrix(), rot, atol=1e-12)
