@@ -29,6 +29,7 @@ COMMAND_MODULES = (
     "trials",
     "campaign",
     "deploy",
+    "record",
 )
 
 

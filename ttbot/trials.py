@@ -71,6 +71,11 @@ class TrialsConfig:
     ball_spread: bool = False
     realtime: bool = False
     faults: Faults = field(default_factory=Faults)
+    record: str = ""  # folder of MCAP recordings, one per worker ("" = none; ttbot.recording)
+    live: bool = False  # serve the trials to the Foxglove app, on 127.0.0.1:live_port + worker
+    live_port: int = 8765  # 0 = any free port (printed on stderr)
+    image_every: int = 10  # recorded / served camera images: every Nth frame [-]
+    record_images: bool = False  # also keep every frame's images in the recorded FrameSets (large)
 
     def __post_init__(self) -> None:
         check(self.n >= 1, self, "n", "at least 1", self.n)
@@ -82,6 +87,7 @@ class TrialsConfig:
             self.faults.as_dict(),
         )
         check(self.workers >= 1, self, "workers", "at least 1", self.workers)
+        check(self.image_every >= 1, self, "image_every", "at least 1", self.image_every)
         check(
             self.camera_mode in ("projected", "drawn", "rendered"),
             self,
@@ -329,8 +335,13 @@ def run_chunk(
     prefix = config.prefix if config.workers == 1 else f"{config.prefix}/w{worker}"
     port = None if config.zenoh_config else free_loopback_port()
     session = open_session(config.zenoh_config or None, listen=[f"tcp/127.0.0.1:{port}"])
+    recorder = None
     try:
         bus = Bus(session, prefix=prefix)
+        if config.record or config.live:  # its own session, on the bus before the nodes
+            from ttbot.recording.recorder import trials_recorder
+
+            recorder = trials_recorder(config, prefix, port, worker)
         # real time: the nodes' own compute and transport are the perception latency; the arm's stays
         perception_s = 0.0 if config.realtime else config.perception_latency_s
         latency = LatencyModel(perception_s=perception_s, actuation_s=config.actuation_latency_s)
@@ -345,7 +356,9 @@ def run_chunk(
             nodes = _Nodes(config, config.node_config(prefix), port)  # stops what it started if it fails
             records: list[TrialRecord] = []
             try:
-                elapsed, failure = _play(sim, nodes, config, indices, balls, records, progress, on_frame)
+                elapsed, failure = _play(
+                    sim, nodes, config, indices, balls, records, progress, on_frame, recorder
+                )
             except BaseException:  # an interrupt (or a bug): stop the nodes at once
                 nodes.close(None)
                 raise
@@ -357,6 +370,8 @@ def run_chunk(
             raise IncompleteTrials(str(failure), records, messages, elapsed) from failure
         return records, messages, elapsed
     finally:
+        if recorder is not None:
+            recorder.close()
         session.close()
 
 
@@ -369,9 +384,11 @@ def _play(
     records: list[TrialRecord],
     progress: Any,
     on_frame: Any,
+    recorder: Any = None,
 ) -> tuple[float, TransportError | None]:
     """Play trials `indices` into `records`: (seconds playing, once the nodes are up; the transport
-    failure, a node's death above all, that ended them early, or None)."""
+    failure, a node's death above all, that ended them early, or None). A `recorder`
+    (`ttbot.recording`) gets each frame's truth and each trial's outcome."""
     t0 = time.perf_counter()
     try:
         sim.wait_ready(NODE_NAMES, nodes.check)
@@ -383,7 +400,10 @@ def _play(
             if config.realtime:
                 records.append(sim.run_trial_realtime(i + 1, ball, seed, target))
             else:
-                records.append(sim.run_trial(i + 1, ball, seed, target, on_frame))
+                hook = recorder.frame_hook(i + 1, on_frame) if recorder is not None else on_frame
+                records.append(sim.run_trial(i + 1, ball, seed, target, hook))
+            if recorder is not None:
+                recorder.trial_done(records[-1])
             nodes.check()
             if progress is not None:
                 progress.put(records[-1])  # each finished trial, as it finishes

@@ -22,7 +22,17 @@ from ttbot.config import read_mapping
 from ttbot.errors import ConfigError, TTBotError
 from ttbot.trials import TrialsConfig
 
-RUN_OPTIONS = ("workers", "zenoh_config", "prefix")  # how trials run, not which: the command's options
+# how trials run, not which: the command's options, and the recording's (a campaign records nothing)
+RUN_OPTIONS = (
+    "workers",
+    "zenoh_config",
+    "prefix",
+    "record",
+    "live",
+    "live_port",
+    "image_every",
+    "record_images",
+)
 CELL_OPTIONS = tuple(f.name for f in dataclasses.fields(TrialsConfig) if f.name not in RUN_OPTIONS)
 FILE_OPTIONS = ("balls", "rig")  # paths, relative to the campaign file's folder
 FILE_KEYS = ("n", "seed", "base", "grid")
@@ -111,7 +121,7 @@ def _value(path: Path, where: str, key: str, value: Any) -> Any:
     default = _DEFAULTS[key]
     if key == "faults":  # `--fault`'s items: faults = ["frame_drop=0.1", "blind=0.1"]
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-            raise ConfigError(f"{path}: {where} = {value!r}: must be a list like [\"frame_drop=0.1\"]")
+            raise ConfigError(f'{path}: {where} = {value!r}: must be a list like ["frame_drop=0.1"]')
         try:
             return Faults.parse(value)
         except ConfigError as exc:
