@@ -31,6 +31,7 @@ from perception.observation import BallObservation
 from prediction.types import BallPrediction, BallState
 from robots.kinematics import ArmKinematics
 from robots.trajectory import JointState, JointTrajectory
+from sim.faults import Faults
 from sim.referee import TrialEvent
 from ttbot import messages
 from ttbot.errors import ConfigError
@@ -62,7 +63,7 @@ def recorded(tmp_path_factory):
 def result_config(result) -> TrialsConfig:
     """The trials' config, back from the summary."""
     c = result.summary["config"]
-    return TrialsConfig(**{**c, "target": tuple(c["target"])})
+    return TrialsConfig(**{**c, "target": tuple(c["target"]), "faults": Faults(**c["faults"])})
 
 
 def raw_counts(path) -> Counter[str]:

@@ -79,6 +79,7 @@ class TrialsConfig:
 
     def __post_init__(self) -> None:
         check(self.n >= 1, self, "n", "at least 1", self.n)
+        check(isinstance(self.faults, Faults), self, "faults", "a sim.faults.Faults", self.faults)
         check(
             not (self.realtime and self.faults.delay_ms),
             self,
