@@ -78,8 +78,10 @@ def served(deployment):
 
 
 def plan_from(client: ZenohDriver, q_to: np.ndarray) -> JointTrajectory:
+    """A swing from the arm's last state to `q_to`, starting 0.2 s after that state: enough for the
+    command to cross the router to the bridge on a loaded machine before its start has passed."""
     s = client.state()
-    return swing(SPEC, s.q, q_to, t0=s.t + 0.03)
+    return swing(SPEC, s.q, q_to, t0=s.t + 0.2)
 
 
 def test_certs_are_signed_per_identity_and_keys_are_private(deployment):
