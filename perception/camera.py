@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ttbot.arrays import frozen_array
 from ttbot.errors import ConfigError, InputError
@@ -125,12 +125,12 @@ class Camera:
         """The 3x4 projection matrix `K [R | t]` of the undistorted image [px]."""
         return self.K @ np.hstack([self.R, self.t[:, None]])
 
-    def to_camera(self, points: object) -> FloatArray:
+    def to_camera(self, points: ArrayLike) -> FloatArray:
         """World points (N, 3) [m] in this camera's frame (N, 3) [m]."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         return p @ self.R.T + self.t
 
-    def project(self, points: object) -> FloatArray:
+    def project(self, points: ArrayLike) -> FloatArray:
         """Pixel coordinates (N, 2) [px] of world points (N, 3) [m], distortion applied (cv2.projectPoints).
 
         Points behind the camera project to NaN (the caller checks with `in_view`).
@@ -142,7 +142,7 @@ class Camera:
         out[self.to_camera(p)[:, 2] <= 1e-6] = np.nan
         return out
 
-    def undistort(self, uv: object) -> FloatArray:
+    def undistort(self, uv: ArrayLike) -> FloatArray:
         """Distorted pixels (N, 2) [px] to ideal pinhole pixels (N, 2) [px], same K (cv2.undistortPoints)."""
         pts = np.asarray(uv, dtype=np.float64).reshape(-1, 1, 2)
         if not np.all(np.isfinite(pts)):
@@ -153,7 +153,7 @@ class Camera:
             return pts.reshape(-1, 2).copy()
         return np.asarray(cv2.undistortPoints(pts, self.K, self.dist, P=self.K), np.float64).reshape(-1, 2)
 
-    def in_view(self, uv: object, margin_px: float = 0.0) -> NDArray[np.bool_]:
+    def in_view(self, uv: ArrayLike, margin_px: float = 0.0) -> NDArray[np.bool_]:
         """Whether each pixel (N, 2) [px] lies inside the image, `margin_px` [px] from its border."""
         q = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
         with np.errstate(invalid="ignore"):
@@ -164,7 +164,7 @@ class Camera:
                 & (q[:, 1] <= self.height - 0.5 - margin_px)
             )
 
-    def ball_radius_px(self, points: object, radius_m: float) -> FloatArray:
+    def ball_radius_px(self, points: ArrayLike, radius_m: float) -> FloatArray:
         """Apparent radius [px] of a sphere of radius `radius_m` [m] centred at world points (N, 3).
 
         The pinhole approximation `r = f R / Z` with `f = sqrt(fx fy)` and `Z` the depth [m].

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from numpy.typing import ArrayLike
 
 from perception.camera import Camera
 from ttbot.config import read_mapping
@@ -96,7 +97,7 @@ class Rig:
         """Camera names in rig order."""
         return tuple(c.name for c in self.cameras)
 
-    def stereo_coverage(self, points: object) -> float:
+    def stereo_coverage(self, points: ArrayLike) -> float:
         """Share of the world points [m] (N, 3) that both cameras of at least one pair have in their frame."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         seen = {c.name: c.in_view(c.project(p)) for c in self.cameras}

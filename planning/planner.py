@@ -22,7 +22,7 @@ import math
 import time
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from planning.config import HitPlannerConfig
 from planning.hit_point import HitCandidate, candidate_at, candidates
@@ -40,7 +40,7 @@ FloatArray = NDArray[np.float64]
 
 
 def _check_inputs(
-    spec: RobotSpec, prediction: BallPrediction, state: JointState, target_xy: object
+    spec: RobotSpec, prediction: BallPrediction, state: JointState, target_xy: ArrayLike
 ) -> FloatArray:
     """The target (x, y) [m]; `PlanningError` naming what is malformed or not finite in the inputs."""
     target = np.asarray(target_xy, dtype=np.float64).reshape(-1)
@@ -116,7 +116,7 @@ class HitPlanner:
             return StartState(t, q, dq, ddq)
         return StartState(t, np.array(state.q), np.array(state.dq), np.array(state.ddq))
 
-    def plan(self, prediction: BallPrediction, state: JointState, target_xy: object) -> PlanResult:
+    def plan(self, prediction: BallPrediction, state: JointState, target_xy: ArrayLike) -> PlanResult:
         """Plan a return of `prediction`'s ball to `target_xy` (x, y) [m] from the arm's `state`.
 
         Call it on every new prediction. The result's trajectory starts at `state.t + latency_s` from

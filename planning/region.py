@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from robots.kinematics import ArmKinematics
 from robots.spec import RobotSpec
@@ -128,19 +128,19 @@ class HittingRegion:
             a.setflags(write=False)
         self.shape = self.occupied.shape
 
-    def index(self, points: object) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+    def index(self, points: ArrayLike) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
         """Voxel indices (N, 3) of `points` (N, 3) [m] and whether each lies inside the grid."""
         p = np.atleast_2d(np.asarray(points, dtype=np.float64))
         idx = np.floor((p - self.lo) / self.cell).astype(np.intp)
         inside = np.all((idx >= 0) & (idx < np.array(self.shape)), axis=1) & np.all(np.isfinite(p), axis=1)
         return np.where(inside[:, None], idx, 0), inside
 
-    def contains(self, points: object) -> NDArray[np.bool_]:
+    def contains(self, points: ArrayLike) -> NDArray[np.bool_]:
         """Whether each point (N, 3) [m] lies in an occupied cell."""
         idx, inside = self.index(points)
         return inside & self.occupied[idx[:, 0], idx[:, 1], idx[:, 2]]
 
-    def seed(self, point: object) -> FloatArray | None:
+    def seed(self, point: ArrayLike) -> FloatArray | None:
         """The seed configuration [rad] of the cell holding `point` [m], or None if it is not reachable."""
         idx, inside = self.index(point)
         i, j, k = idx[0]

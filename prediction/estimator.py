@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from prediction.physics import DEFAULT, PhysicsConfig, bounce, step_one
 from ttbot.config import check_positive, check_range
@@ -179,7 +179,7 @@ class BallEstimator:
         self.bounced = False
 
     # -- public -----------------------------------------------------------------------------------
-    def update(self, t: float, xyz: object, cov: object | None = None) -> bool:
+    def update(self, t: float, xyz: ArrayLike, cov: ArrayLike | None = None) -> bool:
         """Feed one observation at time `t` [s]: position [m] (3,), covariance [m^2] (3, 3) or None.
 
         Returns True when the observation was used (to start or update the track).
@@ -216,7 +216,7 @@ class BallEstimator:
         return np.array([s.t for s in h]), np.array([s.z for s in h]).reshape(-1, 3)
 
     # -- internals --------------------------------------------------------------------------------
-    def _obs_cov(self, cov: object | None) -> FloatArray | None:
+    def _obs_cov(self, cov: ArrayLike | None) -> FloatArray | None:
         c = self.config
         if cov is None:
             return np.eye(3) * c.default_obs_std_m**2

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from prediction import lstm
 from prediction.estimator import BallEstimator, Estimate, EstimatorConfig
@@ -227,7 +227,7 @@ class Predictor:
         """Forget the current track."""
         self.estimator.reset()
 
-    def observe(self, t: float, xyz: object, cov: object | None = None) -> bool:
+    def observe(self, t: float, xyz: ArrayLike, cov: ArrayLike | None = None) -> bool:
         """Feed one observation to the filter without predicting; True if it was used."""
         return self.estimator.update(t, xyz, cov)
 
@@ -241,7 +241,9 @@ class Predictor:
             torch.set_num_threads(1)
             self._torch_threads_set.add(ident)
 
-    def update(self, t: float, seq: int, xyz: object, cov: object | None = None) -> BallPrediction | None:
+    def update(
+        self, t: float, seq: int, xyz: ArrayLike, cov: ArrayLike | None = None
+    ) -> BallPrediction | None:
         """Feed one observation (time [s], sequence number, centre [m], 3x3 covariance [m^2] or None)
         and predict; None while no track is established."""
         self._one_torch_thread()

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from perception.rig import Rig
 from sim.drawn import Distractor, Noise, add_noise, draw_background, draw_ball, random_distractor
@@ -126,7 +126,7 @@ class SyntheticCameras:
         """The `drawn` scene without ball or distractors, per camera (an empty-scene capture)."""
         return {k: v.copy() for k, v in self._backgrounds.items()}
 
-    def truth(self, ball_pos: object) -> dict[str, tuple[float, float] | None]:
+    def truth(self, ball_pos: ArrayLike) -> dict[str, tuple[float, float] | None]:
         """The true ball-centre pixel (u, v) [px] per camera, None when the centre is out of the frame."""
         pos = _vec(ball_pos, "ball_pos")
         out: dict[str, tuple[float, float] | None] = {}
@@ -136,7 +136,7 @@ class SyntheticCameras:
         return out
 
     def pixels(
-        self, t: float, ball_pos: object, ball_vel: object = (0, 0, 0)
+        self, t: float, ball_pos: ArrayLike, ball_vel: ArrayLike = (0, 0, 0)
     ) -> dict[str, tuple[float, float] | None]:
         """`projected` mode: the detected pixel per camera at trigger time t [s], None when missed."""
         if self.mode != "projected":
@@ -155,7 +155,7 @@ class SyntheticCameras:
                 out[name] = (uv[0] + float(n[0]), uv[1] + float(n[1]))
         return out
 
-    def frames(self, t: float, ball_pos: object, ball_vel: object = (0, 0, 0)) -> dict[str, Image]:
+    def frames(self, t: float, ball_pos: ArrayLike, ball_vel: ArrayLike = (0, 0, 0)) -> dict[str, Image]:
         """`drawn`/`rendered` mode: one BGR image per camera at trigger time t [s]."""
         pos, vel = _vec(ball_pos, "ball_pos"), _vec(ball_vel, "ball_vel")
         if self.mode == "drawn":
@@ -170,7 +170,9 @@ class SyntheticCameras:
             return imgs
         raise ConfigError("frames() needs the drawn or rendered mode; the projected mode gives pixels()")
 
-    def drawn_frame(self, camera: str, t: float, ball_pos: object, ball_vel: object = (0, 0, 0)) -> Image:
+    def drawn_frame(
+        self, camera: str, t: float, ball_pos: ArrayLike, ball_vel: ArrayLike = (0, 0, 0)
+    ) -> Image:
         """`drawn` mode: camera `camera`'s BGR image at trigger time t [s] of a ball at `ball_pos` [m]
         moving at `ball_vel` [m/s] (its clutter, distractor, motion blur and noise)."""
         if self.mode != "drawn":

@@ -28,7 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from prediction.table import FLOOR_Z_M
 
@@ -90,7 +90,7 @@ class Referee:
         """Time of the first racket contact [s], if any."""
         return next((e.t for e in self.events if e.kind == "racket"), None)
 
-    def observe(self, t: float, contacts: list[tuple[str, NDArray[np.float64]]], ball_pos: object) -> None:
+    def observe(self, t: float, contacts: list[tuple[str, NDArray[np.float64]]], ball_pos: ArrayLike) -> None:
         """Record the contacts that began this step and update the outcome."""
         now: dict[str, NDArray[np.float64]] = {}
         for name, pos in contacts:

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from prediction.coefficients import DEFAULT, PhysicsConfig
 from prediction.single import air_acceleration, bounce_one, flight_constants
@@ -358,7 +358,7 @@ class World:
         """The name of geom `geom_id` ('' if unnamed)."""
         return mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, geom_id) or ""
 
-    def set_ball(self, pos: object, vel: object, spin: object) -> None:
+    def set_ball(self, pos: ArrayLike, vel: ArrayLike, spin: ArrayLike) -> None:
         """Place the ball: centre [m], velocity [m/s], spin (world-frame angular velocity) [rad/s]."""
         p, v, w = (np.asarray(a, dtype=np.float64).reshape(3) for a in (pos, vel, spin))
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
