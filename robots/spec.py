@@ -160,7 +160,9 @@ KR6_ARMATURE = (0.3, 0.3, 0.2, 0.03, 0.03, 0.01)  # [kg m^2]
 RAIL_LIMITS = {"ddq": 10.0, "armature": 2.0}  # [m/s^2], [kg] (motor and belt reflected)
 
 
-def _kr6(rail: bool) -> RobotSpec:
+def _kr6(name: str, rail: bool, base: tuple[float, float, float], ready: tuple[float, ...]) -> RobotSpec:
+    """The KR 6 `name`, on the y rail or not, its mounting flange at `base` [m] (world frame, facing
+    +x), in the ready pose `ready` of its six axes [rad] (the rail's ready position is its middle)."""
     arm = tuple(f"joint_a{i}" for i in range(1, 7))
     joints = (("joint_rail",) if rail else ()) + arm
     path = DESCRIPTIONS_DIR / ("kr6r900_rail.urdf" if rail else "kr6r900.urdf")
@@ -169,18 +171,18 @@ def _kr6(rail: bool) -> RobotSpec:
     if rail:
         ddq[0] = RAIL_LIMITS["ddq"]
     armature = np.array(((RAIL_LIMITS["armature"],) if rail else ()) + KR6_ARMATURE)
-    ready = np.array(((0.0,) if rail else ()) + KR6_READY)
+    q_ready = np.array(((0.0,) if rail else ()) + ready)
     # The rail's own base sits 0.1 m lower, so the arm's mounting flange is where the fixed arm's is.
-    base = pose((KR6_BASE[0], KR6_BASE[1], KR6_BASE[2] - 0.10)) if rail else pose(KR6_BASE)
+    base_pose = pose((base[0], base[1], base[2] - 0.10)) if rail else pose(base)
     return RobotSpec(
-        name="kr6_rail" if rail else "kr6",
+        name=name,
         urdf_path=path,
         joint_names=joints,
         ddq_max=ddq,
         dddq_max=ddq / KR6_JERK_RAMP,
         armature=armature,
-        q_ready=ready,
-        base_pose=base,
+        q_ready=q_ready,
+        base_pose=base_pose,
         **lim,
     )
 
@@ -216,8 +218,8 @@ def _panda() -> RobotSpec:
 
 
 REGISTRY: dict[str, Callable[[], RobotSpec]] = {
-    "kr6": lambda: _kr6(rail=False),
-    "kr6_rail": lambda: _kr6(rail=True),
+    "kr6": lambda: _kr6("kr6", rail=False, base=KR6_BASE, ready=KR6_READY),
+    "kr6_rail": lambda: _kr6("kr6_rail", rail=True, base=KR6_BASE, ready=KR6_READY),
     "panda": _panda,
 }
 DEFAULT_ROBOT = "kr6"
