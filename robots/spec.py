@@ -37,6 +37,14 @@ Google DeepMind's table-tennis robot uses to cover the table's width: +-0.6 m,
 2 m/s, 10 m/s^2 (full speed in 0.2 s: the carriage carries the 52 kg arm),
 jerk 250 m/s^3; its force limit, 1600 N, is 1.2 x the largest need over the
 same random swings (1333 N).
+
+"kr6_near" is the same arm on a pedestal 0.2 m closer to the table, 0.53 m behind the near end line,
+so that the racket meets short serves (those that would bounce twice on the robot's half) over the
+table: from its ready pose the IK puts the racket centre 0.12-0.2 m above the surface at x = -1.05 m
+(0.32 m in from the end line) across y = -0.5..0.5 m; the kr6, from its own, reaches none of them
+(tests/test_robots_spec.py). Closer still (0.43-0.48 m behind the line) the arm returned fewer serves
+in the closed loop: it met the ball earlier, and fast deep serves too near its base. The README
+("Robots") gives the measured figures against kr6.
 """
 
 from __future__ import annotations
@@ -154,6 +162,11 @@ KR6_BASE = (-2.10, 0.0, -0.16)
 # Ready pose [rad]: racket centre at about (-1.55, 0, 0.30) m, blade normal toward the incoming ball
 # (+x, tilted 14 deg up), handle down, every joint well inside its range (tests/test_robots_spec.py).
 KR6_READY = (0.0, -1.44, 1.83, 0.0, 0.94, math.pi)
+# "kr6_near": the same mounting height, 0.2 m closer to the table (module docstring); its ready pose puts
+# the racket centre at about (-1.45, 0, 0.30) m, 0.45 m in front of the A1 axis (the kr6's is 0.55 m
+# in front of it), blade normal +x tilted 14 deg up, handle down.
+KR6_NEAR_BASE = (-1.90, 0.0, -0.16)
+KR6_NEAR_READY = (0.0, -1.66, 2.06, 0.0, 0.93, math.pi)
 KR6_TIME_TO_FULL_SPEED = 0.1  # [s]
 KR6_JERK_RAMP = 0.04  # [s]
 KR6_ARMATURE = (0.3, 0.3, 0.2, 0.03, 0.03, 0.01)  # [kg m^2]
@@ -220,6 +233,7 @@ def _panda() -> RobotSpec:
 REGISTRY: dict[str, Callable[[], RobotSpec]] = {
     "kr6": lambda: _kr6("kr6", rail=False, base=KR6_BASE, ready=KR6_READY),
     "kr6_rail": lambda: _kr6("kr6_rail", rail=True, base=KR6_BASE, ready=KR6_READY),
+    "kr6_near": lambda: _kr6("kr6_near", rail=False, base=KR6_NEAR_BASE, ready=KR6_NEAR_READY),
     "panda": _panda,
 }
 DEFAULT_ROBOT = "kr6"

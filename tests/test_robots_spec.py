@@ -42,7 +42,7 @@ def test_kr6_reach_and_mass_match_the_datasheet():
 def test_ready_pose_faces_the_ball_inside_the_hitting_region():
     """In the ready pose the blade centre is behind the end line, over the table height, and its normal
     faces the incoming ball (+x); every joint is at least 0.3 rad from its limits."""
-    for name in ("kr6", "kr6_rail"):
+    for name in ("kr6", "kr6_rail", "kr6_near"):
         s = robots.load(name)
         model, data, fid = robots.pinocchio_model(s)
         pin.framesForwardKinematics(model, data, s.q_ready)
@@ -56,7 +56,7 @@ def test_ready_pose_faces_the_ball_inside_the_hitting_region():
 
 def test_base_pose_places_the_arm_behind_the_end_line():
     """The base stands behind the near end line (x < -1.37 m) and is a rigid transform."""
-    for name in ("kr6", "kr6_rail"):
+    for name in ("kr6", "kr6_rail", "kr6_near"):
         s = robots.load(name)
         assert s.base_pose[0, 3] < -1.37 - 0.3
         np.testing.assert_allclose(s.base_pose[:3, :3] @ s.base_pose[:3, :3].T, np.eye(3), atol=1e-12)
@@ -91,9 +91,39 @@ def test_rail_is_a_prismatic_axis_along_world_y():
     np.testing.assert_allclose(data.oMf[fid].translation - p0, [0, 0.4, 0], atol=1e-12)
 
 
+def test_near_arm_is_the_kr6_on_a_closer_pedestal():
+    """kr6_near is the kr6's URDF and limits, its base 0.2 m closer to the table at the same height."""
+    near, kr6 = robots.load("kr6_near"), robots.load("kr6")
+    assert near.urdf_path == kr6.urdf_path and near.joint_names == kr6.joint_names
+    for f in ("q_min", "q_max", "dq_max", "ddq_max", "dddq_max", "tau_max", "armature", "damping"):
+        np.testing.assert_array_equal(getattr(near, f), getattr(kr6, f))
+    np.testing.assert_allclose(near.base_pose[:3, 3] - kr6.base_pose[:3, 3], [0.2, 0, 0], atol=1e-12)
+
+
+def test_near_arm_reaches_over_the_table_where_the_kr6_does_not():
+    """The racket centre of kr6_near reaches over the table 0.32 m in from the end line (x = -1.05 m),
+    across y = -0.5..0.5 m and 0.12-0.2 m above the surface (where short serves are met), the blade
+    facing the opponent 12 deg up, in poses the table's safety layer accepts (every link and the
+    blade above the table); from its ready pose the IK brings the kr6 to none of them."""
+    from planning.ik import RacketIK
+    from planning.keep_out import table_safety
+    from robots.safety import SafetyLayer
+
+    normal = np.array([math.cos(12 * DEG), 0.0, math.sin(12 * DEG)])
+    points = [np.array([-1.05, y, z]) for y in (-0.5, 0.0, 0.5) for z in (0.12, 0.2)]
+    for name, expected in (("kr6_near", True), ("kr6", False)):
+        s = robots.load(name)
+        ik, safety = RacketIK(s), SafetyLayer(s, table_safety())
+        for p in points:
+            sol = ik.solve_pose(p, normal, s.q_ready)
+            assert sol.reached == expected, (name, p)
+            if sol.reached:
+                safety.check_pose(sol.q)  # raises SafetyViolation if any sphere enters a keep-out box
+
+
 def test_unknown_name_lists_the_known_ones():
     """An unknown robot name raises RobotError naming every registered robot."""
-    with pytest.raises(RobotError, match="kr6, kr6_rail, panda"):
+    with pytest.raises(RobotError, match="kr6, kr6_rail, kr6_near, panda"):
         robots.load("kr7")
 
 
