@@ -37,6 +37,14 @@ Google DeepMind's table-tennis robot uses to cover the table's width: +-0.6 m,
 2 m/s, 10 m/s^2 (full speed in 0.2 s: the carriage carries the 52 kg arm),
 jerk 250 m/s^3; its force limit, 1600 N, is 1.2 x the largest need over the
 same random swings (1333 N).
+
+"kr6_near" is the same arm on a pedestal 0.2 m closer to the table, 0.53 m behind the near end line,
+so that the racket meets short serves (those that would bounce twice on the robot's half) over the
+table: from its ready pose the IK puts the racket centre 0.12-0.2 m above the surface at x = -1.05 m
+(0.32 m in from the end line) across y = -0.5..0.5 m; the kr6, from its own, reaches none of them
+(tests/test_robots_spec.py). Closer still (0.43-0.48 m behind the line) the arm returned fewer serves
+in the closed loop: it met the ball earlier, and fast deep serves too near its base. The README
+("Robots") gives the measured figures against kr6.
 """
 
 from __future__ import annotations
@@ -154,13 +162,20 @@ KR6_BASE = (-2.10, 0.0, -0.16)
 # Ready pose [rad]: racket centre at about (-1.55, 0, 0.30) m, blade normal toward the incoming ball
 # (+x, tilted 14 deg up), handle down, every joint well inside its range (tests/test_robots_spec.py).
 KR6_READY = (0.0, -1.44, 1.83, 0.0, 0.94, math.pi)
+# "kr6_near": the same mounting height, 0.2 m closer to the table (module docstring); its ready pose puts
+# the racket centre at about (-1.45, 0, 0.30) m, 0.45 m in front of the A1 axis (the kr6's is 0.55 m
+# in front of it), blade normal +x tilted 14 deg up, handle down.
+KR6_NEAR_BASE = (-1.90, 0.0, -0.16)
+KR6_NEAR_READY = (0.0, -1.66, 2.06, 0.0, 0.93, math.pi)
 KR6_TIME_TO_FULL_SPEED = 0.1  # [s]
 KR6_JERK_RAMP = 0.04  # [s]
 KR6_ARMATURE = (0.3, 0.3, 0.2, 0.03, 0.03, 0.01)  # [kg m^2]
 RAIL_LIMITS = {"ddq": 10.0, "armature": 2.0}  # [m/s^2], [kg] (motor and belt reflected)
 
 
-def _kr6(rail: bool) -> RobotSpec:
+def _kr6(name: str, rail: bool, base: tuple[float, float, float], ready: tuple[float, ...]) -> RobotSpec:
+    """The KR 6 `name`, on the y rail or not, its mounting flange at `base` [m] (world frame, facing
+    +x), in the ready pose `ready` of its six axes [rad] (the rail's ready position is its middle)."""
     arm = tuple(f"joint_a{i}" for i in range(1, 7))
     joints = (("joint_rail",) if rail else ()) + arm
     path = DESCRIPTIONS_DIR / ("kr6r900_rail.urdf" if rail else "kr6r900.urdf")
@@ -169,18 +184,18 @@ def _kr6(rail: bool) -> RobotSpec:
     if rail:
         ddq[0] = RAIL_LIMITS["ddq"]
     armature = np.array(((RAIL_LIMITS["armature"],) if rail else ()) + KR6_ARMATURE)
-    ready = np.array(((0.0,) if rail else ()) + KR6_READY)
+    q_ready = np.array(((0.0,) if rail else ()) + ready)
     # The rail's own base sits 0.1 m lower, so the arm's mounting flange is where the fixed arm's is.
-    base = pose((KR6_BASE[0], KR6_BASE[1], KR6_BASE[2] - 0.10)) if rail else pose(KR6_BASE)
+    base_pose = pose((base[0], base[1], base[2] - 0.10)) if rail else pose(base)
     return RobotSpec(
-        name="kr6_rail" if rail else "kr6",
+        name=name,
         urdf_path=path,
         joint_names=joints,
         ddq_max=ddq,
         dddq_max=ddq / KR6_JERK_RAMP,
         armature=armature,
-        q_ready=ready,
-        base_pose=base,
+        q_ready=q_ready,
+        base_pose=base_pose,
         **lim,
     )
 
@@ -216,8 +231,9 @@ def _panda() -> RobotSpec:
 
 
 REGISTRY: dict[str, Callable[[], RobotSpec]] = {
-    "kr6": lambda: _kr6(rail=False),
-    "kr6_rail": lambda: _kr6(rail=True),
+    "kr6": lambda: _kr6("kr6", rail=False, base=KR6_BASE, ready=KR6_READY),
+    "kr6_rail": lambda: _kr6("kr6_rail", rail=True, base=KR6_BASE, ready=KR6_READY),
+    "kr6_near": lambda: _kr6("kr6_near", rail=False, base=KR6_NEAR_BASE, ready=KR6_NEAR_READY),
     "panda": _panda,
 }
 DEFAULT_ROBOT = "kr6"
