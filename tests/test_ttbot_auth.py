@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from waiting import wait_for
 
 import robots
 from robots.swing import swing
@@ -28,15 +29,6 @@ from ttbot.transport import Bus, free_loopback_port, open_session
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "configs" / "zenoh"
 SPEC = robots.load("kr6")
-
-
-def wait_for(cond, timeout=10.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.005)
-    return False
 
 
 @pytest.fixture

@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from waiting import wait_for
 
 import robots
 from robots.swing import swing, typical_swing
@@ -42,15 +43,6 @@ def served():
     thread.join(timeout=5)
     a.close()
     b.close()
-
-
-def wait_for(cond, timeout=10.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.005)
-    return False
 
 
 def _plan_from(client, q_to, dq_to=None, lead_s=0.03):
