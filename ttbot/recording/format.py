@@ -80,7 +80,7 @@ def ttbot_schema(cls: type) -> tuple[str, bytes]:
         "kind": schema.kind,
         "version": messages.VERSION,
         "fields": [name for name, _ in schema.fields],
-        "wire": "b'TT' | kind (u8) | version (u8) | fields, little-endian: ttbot/messages.py",
+        "wire": "b'TT' | kind (u8) | version (u8) | fields, little-endian: ttbot/messages/",
     }
     return f"ttbot.{cls.__name__}", json.dumps(data).encode()
 
