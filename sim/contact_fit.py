@@ -1,6 +1,6 @@
 """Tune the MuJoCo ball-table contact to the ball model's table bounce (`prediction.physics.bounce`).
 
-The world bounces the ball on the table by the model itself by default (`sim.world.WorldConfig`
+The world bounces the ball on the table by the model itself by default (`sim.world_config.WorldConfig`
 table_bounce "model"); this contact is its fallback (edge hits, a ball settling on the table) and
 the whole bounce with table_bounce "contact". The fit below drives MuJoCo's contact alone.
 
@@ -10,7 +10,7 @@ ball moving along the table at 0-5 m/s, the contact point slipping at 0.5-8 m/s 
 (topspin and backspin), and some slipping sideways. MuJoCo's outgoing velocity and spin are
 compared with the model's; `fit` adjusts the contact's stiffness, damping, friction damping
 (solreffriction) and friction with scipy's Nelder-Mead, and `fit_damping_map` the damping that
-gives each restitution (for balls of other restitution, e.g. `sim.world.sample_ball`).
+gives each restitution (for balls of other restitution, e.g. `sim.world_config.sample_ball`).
 
     python -m sim.contact_fit            # fit, print the WorldConfig numbers and the match
 
@@ -36,7 +36,8 @@ from numpy.typing import NDArray
 from prediction.coefficients import DEFAULT, PhysicsConfig
 from prediction.physics import bounce
 from prediction.table import BALL_RADIUS_M
-from sim.world import World, WorldConfig, build_world, mean_restitution
+from sim.world import World, build_world
+from sim.world_config import WorldConfig, mean_restitution
 
 FloatArray = NDArray[np.float64]
 SPIN_WEIGHT = 0.5

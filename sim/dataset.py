@@ -2,7 +2,7 @@
 
 Each trajectory is one launcher ball flown alone in a MuJoCo world whose ball (drag, lift,
 restitution, table friction) is drawn at random around the identified model the world flies by
-default (`sim.world.WorldConfig().ball`, so that the predictor's nominal model is never exactly
+default (`sim.world_config.WorldConfig().ball`, so that the predictor's nominal model is never exactly
 right), then observed through a perception noise model:
 Gaussian 3D noise per axis at the camera rate, drop-outs, gross outliers and the odd swapped
 (out-of-order) pair of observations.
@@ -26,7 +26,8 @@ from numpy.typing import NDArray
 
 from sim.flight import fly
 from sim.launcher import launch
-from sim.world import WorldConfig, build_world, mean_restitution, sample_ball
+from sim.world import build_world
+from sim.world_config import WorldConfig, mean_restitution, sample_ball
 from ttbot.config import check, check_positive, check_range
 
 FloatArray = NDArray[np.float64]
@@ -63,7 +64,7 @@ class NoiseConfig:
 class RandomisationConfig:
     """How the ball model the world flies is drawn per group of flights (around `WorldConfig().ball`).
 
-    Lift and restitution are drawn from the model's own spreads (`sim.world.sample_ball`: a
+    Lift and restitution are drawn from the model's own spreads (`sim.world_config.sample_ball`: a
     log-normal lift factor of relative std `lift_spread`, a normal restitution shift of std
     `restitution_spread`); drag and friction uniformly in the ranges below.
 

@@ -11,7 +11,8 @@ from numpy.typing import NDArray
 from prediction.table import BALL_RADIUS_M
 from sim.ball import Ball
 from sim.referee import Referee, TrialEvent
-from sim.world import World, WorldConfig, build_world
+from sim.world import World, build_world
+from sim.world_config import WorldConfig
 from ttbot.errors import ConfigError
 
 FloatArray = NDArray[np.float64]

@@ -30,7 +30,8 @@ from sim.ball import Ball
 from sim.cameras import SyntheticCameraConfig, SyntheticCameras
 from sim.faults import Faults, TrialFaults
 from sim.referee import Referee
-from sim.world import WorldConfig, build_world, sample_ball
+from sim.world import build_world
+from sim.world_config import WorldConfig, sample_ball
 from ttbot.config import check_range
 from ttbot.errors import ConfigError, SafetyViolation
 
@@ -68,7 +69,7 @@ class TrialConfig:
         latency: the latency model.
         cameras: synthetic camera imperfections.
         ball_spread: give each trial its own ball, drawn from the ball model's spreads (lift and
-            restitution: `sim.world.sample_ball`, seeded by the trial's seed); False: every trial
+            restitution: `sim.world_config.sample_ball`, seeded by the trial's seed); False: every trial
             flies the mean ball.
         faults: the faults injected (`sim.faults`), drawn per trial from its seed.
     """

@@ -13,7 +13,7 @@ from sim.dataset import (
     generate_cached,
     observe,
 )
-from sim.world import WorldConfig
+from sim.world_config import WorldConfig
 from ttbot.errors import ConfigError
 
 

@@ -14,7 +14,8 @@ from prediction.table import BALL_RADIUS_M
 from sim.ball import Ball
 from sim.flight import fly
 from sim.launcher import launch
-from sim.world import World, WorldConfig, build_world, mean_restitution, sample_ball
+from sim.world import World, build_world
+from sim.world_config import WorldConfig, mean_restitution, sample_ball
 from ttbot.errors import ConfigError
 
 
