@@ -78,11 +78,9 @@ def fly(
     referee = Referee()
     samples = [w.ball_state()]
     qpos = w.data.qpos[w.ball_qpos_adr : w.ball_qpos_adr + 3]  # a live view into MuJoCo's state
-    prev_z = float(qpos[2])
     prev_pos = qpos.copy()
     bounce_t, bounce_pos = float("nan"), np.full(3, np.nan)
-    n_steps = round(duration_s / dt)
-    for i in range(1, n_steps + 1):
+    for i in range(1, round(duration_s / dt) + 1):
         w.step()
         if w.diverged:
             break
@@ -90,21 +88,11 @@ def fly(
         if contacts or referee.events or not -5.0 < qpos[0] < 5.0 or qpos[2] > 5.9:
             referee.observe(w.t, contacts, qpos)
         if np.isnan(bounce_t) and any(name == "table" for name, _ in contacts):
-            exact = w.last_table_bounce
-            if exact is not None and exact[0] >= w.t - dt - 1e-12:  # the world's exact bounce, this step
-                bounce_t, bounce_pos = exact[0], exact[1].copy()
-            else:  # interpolate to the instant the ball's bottom touched the surface
-                z0, z1 = prev_z - BALL_RADIUS_M, qpos[2] - BALL_RADIUS_M
-                u = float(np.clip(z0 / (z0 - z1), 0.0, 1.0)) if z0 != z1 else 1.0
-                bounce_t = w.t - dt + u * dt
-                bounce_pos = prev_pos + u * (qpos - prev_pos)
-        prev_z = float(qpos[2])
+            bounce_t, bounce_pos = _table_touch(w, prev_pos, qpos, dt)
         prev_pos[:] = qpos
         if i % every == 0:
             samples.append(w.ball_state())
-        if stop_at == "first_bounce" and not np.isnan(bounce_t):
-            break
-        if stop_at == "dead" and referee.events and referee.events[-1].kind in ("floor", "out"):
+        if _over(stop_at, bounce_t, referee):
             break
     return Flight(
         times=np.array([s.t for s in samples]),
@@ -116,6 +104,26 @@ def fly(
         first_bounce_pos=bounce_pos,
         diverged=w.diverged,
     )
+
+
+def _table_touch(w: World, prev_pos: FloatArray, pos: FloatArray, dt: float) -> tuple[float, FloatArray]:
+    """When [s] and where (ball centre [m]) the ball met the table in the step of `dt` [s] just taken
+    from `prev_pos` to `pos` (centres [m]): the world's exact bounce if it made one in this step, else
+    interpolated to the instant the ball's bottom reached the surface."""
+    exact = w.last_table_bounce
+    if exact is not None and exact[0] >= w.t - dt - 1e-12:
+        return exact[0], exact[1].copy()
+    z0, z1 = prev_pos[2] - BALL_RADIUS_M, pos[2] - BALL_RADIUS_M
+    u = float(np.clip(z0 / (z0 - z1), 0.0, 1.0)) if z0 != z1 else 1.0
+    return w.t - dt + u * dt, prev_pos + u * (pos - prev_pos)
+
+
+def _over(stop_at: str, bounce_t: float, referee: Referee) -> bool:
+    """Whether a flight flown until `stop_at` is over: after the first table contact ("first_bounce",
+    `bounce_t` [s] known), or once the ball touched the floor or left the volume ("dead")."""
+    if stop_at == "first_bounce" and not np.isnan(bounce_t):
+        return True
+    return stop_at == "dead" and bool(referee.events) and referee.events[-1].kind in ("floor", "out")
 
 
 def first_bounce_record(ball: Ball, config: WorldConfig | None = None, horizon_s: float = 3.0) -> dict:
