@@ -10,6 +10,13 @@ from ttbot.errors import InputError
 
 def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
     """Add `ttbot record`, `ttbot replay` and `ttbot view`."""
+    _add_record(sub)
+    _add_replay(sub)
+    _add_view(sub)
+
+
+def _add_record(sub: argparse._SubParsersAction) -> None:
+    """`ttbot record`: its options (keys, output, duration [s], images, live server, Zenoh)."""
     r = sub.add_parser("record", help="record a Zenoh network (a rig, an arm) into an MCAP file")
     r.add_argument("--keys", default="tt/**", help="Zenoh key expression to record (default tt/**)")
     r.add_argument("--out", default="", help="MCAP file to write (replaced if it exists)")
@@ -33,6 +40,9 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
     r.add_argument("--zenoh-config", default="", help="Zenoh JSON5 config file (overrides --connect)")
     r.set_defaults(func=_record)
 
+
+def _add_replay(sub: argparse._SubParsersAction) -> None:
+    """`ttbot replay`: its options (file, speed, excluded keys, nodes to wait for, Zenoh)."""
     p = sub.add_parser(
         "replay", help="put a recording's Zenoh messages back on their keys, with their timing"
     )
@@ -64,6 +74,9 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
     )
     p.set_defaults(func=_replay)
 
+
+def _add_view(sub: argparse._SubParsersAction) -> None:
+    """`ttbot view`: a recording, the PNG to write and the trial."""
     v = sub.add_parser("view", help="draw a recorded trial (matplotlib: 3D and side view) into a PNG")
     v.add_argument("file", help="an MCAP recording of `ttbot trials --record`")
     v.add_argument("--out", required=True, help="PNG file to write")
