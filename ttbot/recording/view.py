@@ -135,17 +135,37 @@ def plot_trial(rec: RecordedTrial, out: str | Path) -> Path:
     ax = fig.add_subplot(grid[0], projection="3d")
     side = fig.add_subplot(grid[1])
     _table(ax, side)
-    truth = np.array(rec.truth).reshape(-1, 3)
-    obs = np.array(rec.observations).reshape(-1, 3)
     contact_t = _contact_time(rec)
-    # the incoming flight's predictions, those the planner planned on
+    _predictions(ax, side, rec, contact_t)
+    _ball(ax, side, rec)
+    arm = _arm_at(rec, contact_t)
+    if arm is not None:
+        _arm(ax, side, *arm)
+    outcome = rec.outcome["outcome"] if rec.outcome else "?"
+    when = f", arm at t = {contact_t:.3f} s" if contact_t is not None else ""
+    fig.suptitle(f"recorded trial {rec.trial}: {outcome}{when}")
+    _frame_views(ax, side)
+    fig.tight_layout()
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _predictions(ax: Any, side: Any, rec: RecordedTrial, contact_t: float | None) -> None:
+    """`PATHS_DRAWN` of the incoming flight's predictions (those before the contact at `contact_t` [s],
+    which the planner planned on), in shades of green from light (early) to dark, and the `SIGMAS` band of
+    height [m] of the last one in the side view."""
+    from matplotlib import colormaps
+
+    greens = colormaps["Greens"]
     with_samples = [p for p in rec.predictions if p.times.size and (contact_t is None or p.t < contact_t)]
     picks = (
         sorted({int(k) for k in np.linspace(0, len(with_samples) - 1, PATHS_DRAWN).round()})
         if with_samples
         else []
     )
-    greens = plt.get_cmap("Greens")
     for n, k in enumerate(picks):
         p = with_samples[k]
         shade = greens(0.35 + 0.6 * (n + 1) / len(picks))
@@ -164,6 +184,12 @@ def plot_trial(rec: RecordedTrial, out: str | Path) -> Path:
             alpha=0.2,
             label=f"{SIGMAS:.0f}-sigma band, last prediction before contact",
         )
+
+
+def _ball(ax: Any, side: Any, rec: RecordedTrial) -> None:
+    """The observed ball positions [m], its true path, and the last planned hit point."""
+    truth = np.array(rec.truth).reshape(-1, 3)
+    obs = np.array(rec.observations).reshape(-1, 3)
     if len(obs):
         ax.scatter(*obs.T, s=2, color="royalblue", alpha=0.5, label="observed")
         side.scatter(obs[:, 0], obs[:, 2], s=2, color="royalblue", alpha=0.5, label="observed")
@@ -177,12 +203,10 @@ def plot_trial(rec: RecordedTrial, out: str | Path) -> Path:
         side.scatter(
             hit[0], hit[2], s=160, marker="*", color="gold", edgecolor="k", label="planned hit point"
         )
-    arm = _arm_at(rec, contact_t)
-    if arm is not None:
-        _arm(ax, side, *arm)
-    outcome = rec.outcome["outcome"] if rec.outcome else "?"
-    when = f", arm at t = {contact_t:.3f} s" if contact_t is not None else ""
-    fig.suptitle(f"recorded trial {rec.trial}: {outcome}{when}")
+
+
+def _frame_views(ax: Any, side: Any) -> None:
+    """The limits [m], labels, view angle and legends of the 3D view `ax` and the side view (x, z)."""
     ax.set(xlim=(-2.4, 1.4), ylim=(-0.9, 0.9), zlim=(-0.1, 1.0))
     ax.set_xlabel("x [m]", labelpad=10)
     ax.set_ylabel("y [m]", labelpad=6)
@@ -195,12 +219,6 @@ def plot_trial(rec: RecordedTrial, out: str | Path) -> Path:
     side.yaxis.tick_right()
     side.set_aspect("equal")
     side.legend(loc="upper right", fontsize=7)
-    fig.tight_layout()
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 def _table(ax: Any, side: Any) -> None:
