@@ -18,7 +18,8 @@ from robots.trajectory import JointState, JointTrajectory
 from ttbot import messages
 from ttbot.errors import ConfigError, SafetyViolation
 from ttbot.messages import ArmCommand, Heartbeat
-from ttbot.nodes.bridge import Bridge, BridgeConfig, ZenohDriver, parse_status, status_text
+from ttbot.nodes.bridge import Bridge, ZenohDriver, parse_status, status_text
+from ttbot.nodes.bridge_checker import BridgeConfig
 from ttbot.transport import Bus, free_loopback_port, open_session
 
 SPEC = robots.load("kr6")

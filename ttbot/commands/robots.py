@@ -78,7 +78,8 @@ def _bridge(args: argparse.Namespace) -> int:
     import threading
 
     import robots
-    from ttbot.nodes.bridge import Bridge, BridgeConfig
+    from ttbot.nodes.bridge import Bridge
+    from ttbot.nodes.bridge_checker import BridgeConfig
     from ttbot.transport import Bus, open_session
 
     spec = robots.load(args.robot)

@@ -48,9 +48,7 @@ import logging
 import queue
 import threading
 import time
-from dataclasses import dataclass
 
-import numpy as np
 import zenoh
 
 from planning.keep_out import table_safety
@@ -60,47 +58,14 @@ from robots.safety import CheckedTrajectory, SafetyConfig, SafetyLayer
 from robots.spec import RobotSpec
 from robots.trajectory import JointState, JointTrajectory
 from ttbot import messages
-from ttbot.config import check, check_positive
 from ttbot.errors import DecodeError, RobotError, SafetyViolation, TransportError
 from ttbot.messages import ArmCommand, Heartbeat
+from ttbot.nodes.bridge_checker import BridgeConfig, CommandChecker, Rejection
 from ttbot.transport import Bus
 
 log = logging.getLogger("ttbot.bridge")
 
 CONTROL_COMMANDS = ("estop", "stop", "resume")
-
-
-@dataclass(frozen=True, kw_only=True)
-class BridgeConfig:
-    """Rates of the bridge and the bounds of the commands it takes.
-
-    Attributes:
-        state_rate_hz: JointState publication rate [Hz] (bridge clock).
-        status_rate_hz: heartbeat rate [Hz].
-        realtime: pace the simulation to wall-clock time (False: as fast as it goes).
-        max_duration_s: longest trajectory accepted, first to last sample [s] (the planner's
-            strokes, to the hit and back to the ready pose, last about 1 s).
-        max_samples: most samples in a trajectory [-] (a planner stroke has about 200, sampled
-            every 5 ms); it also bounds the payload decoded.
-        max_start_ahead_s: latest start accepted, after the bridge's clock [s] (a client plans from
-            the latest state, so its trajectories start at most its latency ahead).
-        max_pending_commands: most commands waiting to be checked [-]; when one more arrives, the
-            oldest is rejected as superseded (each command replaces the previous one anyway).
-    """
-
-    state_rate_hz: float = 500.0
-    status_rate_hz: float = 10.0
-    realtime: bool = True
-    max_duration_s: float = 30.0
-    max_samples: int = 20_000
-    max_start_ahead_s: float = 1.0
-    max_pending_commands: int = 4
-
-    def __post_init__(self) -> None:
-        check_positive(self, "state_rate_hz", "status_rate_hz", "max_duration_s", "max_start_ahead_s")
-        check(self.max_samples >= 1, self, "max_samples", "at least 1", self.max_samples)
-        pending = self.max_pending_commands
-        check(pending >= 1, self, "max_pending_commands", "at least 1", pending)
 
 
 def status_text(s: Status) -> str:
@@ -116,43 +81,6 @@ def parse_status(text: str, t: float = 0.0) -> Status:
         return Status(mode, reason, t, accepted=int(acc.split("=")[1]), rejected=int(rej.split("=")[1]))
     except (IndexError, ValueError) as exc:
         raise RobotError(f"not a bridge status: {text!r}") from exc
-
-
-def admit(traj: JointTrajectory, now: float, config: BridgeConfig) -> None:
-    """Raise `SafetyViolation` unless `traj` lies within the bridge's bounds (`config`) at the
-    bridge's time `now` [s]: its sample count, its duration and how far ahead it starts."""
-    if traj.times.size > config.max_samples:
-        raise SafetyViolation(
-            f"trajectory has {traj.times.size} samples, over max_samples {config.max_samples}"
-        )
-    if not traj.duration <= config.max_duration_s:
-        raise SafetyViolation(
-            f"trajectory lasts {traj.duration:.6g} s, over max_duration_s {config.max_duration_s} s"
-        )
-    if not traj.t0 - now <= config.max_start_ahead_s:
-        raise SafetyViolation(
-            f"trajectory starts at t = {traj.t0:.6g} s, more than max_start_ahead_s "
-            f"{config.max_start_ahead_s} s after now ({now:.3f} s)"
-        )
-
-
-def trajectory_payload_bytes(spec: RobotSpec, samples: int) -> int:
-    """The wire size [bytes] of a trajectory of `spec`'s joints with `samples` samples: each sample
-    adds the same number of bytes to the encoding of one."""
-
-    def at_rest(k: int) -> JointTrajectory:
-        z = np.zeros((k, spec.nq))
-        return JointTrajectory(0.0, spec.joint_names, np.arange(k, dtype=np.float64), z, z, z)
-
-    one, two = len(messages.encode(at_rest(1))), len(messages.encode(at_rest(2)))
-    return one + (samples - 1) * (two - one)
-
-
-@dataclass(frozen=True)
-class Rejection:
-    """A command or control refused before it reached the commander, and why."""
-
-    reason: str
 
 
 class Bridge:
@@ -176,10 +104,10 @@ class Bridge:
         self.driver = MujocoDriver(self.world.model, self.world.data, spec, safety=table_safety())
         self.driver.set_state(spec.q_ready)
         self.commander = self.driver.commander
-        self.max_payload_bytes = trajectory_payload_bytes(spec, self.config.max_samples)
-        self._now = self.world.t  # the bridge's clock [s] as the loop last stepped it, for the checker
-        self._pending: queue.Queue[bytes] = queue.Queue(maxsize=self.config.max_pending_commands)
         self._verdicts: queue.Queue[ArmCommand | CheckedTrajectory | Rejection] = queue.Queue()
+        self.checker = CommandChecker(
+            spec, self.commander.safety, self.config, self._verdicts.put, self.world.t
+        )
         self.commands_received = 0  # payloads that reached this bridge on arm/command, good or bad [-]
         self.controls_received = 0  # and on arm/control [-]
         self._subscribers = [
@@ -196,22 +124,7 @@ class Bridge:
     def _on_command(self, sample: zenoh.Sample) -> None:
         """A Zenoh thread: queue a command's payload for the checker, or reject it at once (too big)."""
         self.commands_received += 1
-        size = len(sample.payload)
-        if size > self.max_payload_bytes:
-            why = f"command of {size} bytes, over the {self.max_payload_bytes} of max_samples samples"
-            self._verdicts.put(Rejection(why))
-            return
-        payload = sample.payload.to_bytes()
-        while True:  # the newest command goes in; when too many wait, the oldest is superseded
-            try:
-                self._pending.put_nowait(payload)
-                return
-            except queue.Full:
-                try:
-                    self._pending.get_nowait()
-                except queue.Empty:
-                    continue
-                self._verdicts.put(Rejection("superseded: newer commands arrived before it was checked"))
+        self.checker.offer(len(sample.payload), sample.payload.to_bytes)
 
     def _on_control(self, sample: zenoh.Sample) -> None:
         """A Zenoh thread: decode a control for the loop (a malformed one is a rejection)."""
@@ -220,30 +133,6 @@ class Bridge:
             self._verdicts.put(messages.decode(sample.payload.to_bytes(), ArmCommand))
         except DecodeError as exc:
             self._verdicts.put(Rejection(f"malformed control: {exc}"))
-
-    def _check_commands(self, done: threading.Event) -> None:
-        """The checker thread: a verdict for each pending command, until `done` is set."""
-        while not done.is_set():
-            try:
-                payload = self._pending.get(timeout=0.05)
-            except queue.Empty:
-                continue
-            self._verdicts.put(self.verdict(payload, self._now))
-
-    def verdict(self, payload: bytes, now: float) -> CheckedTrajectory | Rejection:
-        """What a command's `payload` should do at the bridge's time `now` [s]: the trajectory
-        checked from `now` on, or why it is refused; never an exception."""
-        try:
-            traj = messages.decode(payload, JointTrajectory)
-            admit(traj, now, self.config)
-            return self.commander.safety.check_path(traj, now)
-        except DecodeError as exc:
-            return Rejection(f"malformed command: {exc}")
-        except SafetyViolation as exc:
-            return Rejection(exc.reason)
-        except Exception as exc:  # whatever a payload provokes is its rejection; the traceback is logged
-            log.exception("bridge: checking a command failed")
-            return Rejection(f"command check failed: {type(exc).__name__}: {exc}")
 
     def _beat(self, text: str) -> None:
         self._seq += 1
@@ -303,7 +192,7 @@ class Bridge:
         self._apply_inputs()
         self.driver.control()
         self.world.step()
-        self._now = self.world.t
+        self.checker.now = self.world.t
         k = int(round(self.world.t / dt))
         per_state = max(1, int(round(1.0 / (self.config.state_rate_hz * dt))))
         if k % per_state == 0:
@@ -320,9 +209,7 @@ class Bridge:
         """Serve until `stop` is set (or `duration_s` of bridge time has passed); commands are
         checked in a second thread meanwhile."""
         done = threading.Event()
-        checker = threading.Thread(
-            target=self._check_commands, args=(done,), name="bridge-check", daemon=True
-        )
+        checker = threading.Thread(target=self.checker.run, args=(done,), name="bridge-check", daemon=True)
         checker.start()
         try:
             self._serve(stop, duration_s)
