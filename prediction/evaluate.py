@@ -14,7 +14,8 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from prediction.lstm import DualLSTM
-from prediction.predictor import MODES, Predictor, PredictorConfig
+from prediction.modes import MODES
+from prediction.predictor import Predictor, PredictorConfig
 from prediction.train import TrajectoryLike
 
 LEADS_MS = (100, 200, 300)

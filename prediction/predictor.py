@@ -27,13 +27,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from prediction import lstm
 from prediction.estimator import BallEstimator, Estimate, EstimatorConfig
+from prediction.modes import MODES
 from prediction.physics import PhysicsConfig, Rollout, rollout
 from prediction.types import BallPrediction, BallState
 from ttbot.config import check, check_range
 from ttbot.errors import ConfigError
 
 FloatArray = NDArray[np.float64]
-MODES = ("physics", "lstm", "hybrid")
 WEIGHTS_DIR = Path(__file__).parent / "weights"
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "dual_lstm.pt"
 

@@ -22,11 +22,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from perception.rig import Rig
+from sim.camera_modes import MODES
 from sim.drawn import Distractor, Noise, add_noise, draw_background, draw_ball, random_distractor
 from ttbot.config import check, check_range
 from ttbot.errors import ConfigError, InputError
 
-MODES = ("projected", "drawn", "rendered")
 Image = NDArray[np.uint8]
 
 

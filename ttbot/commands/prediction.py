@@ -605,7 +605,8 @@ def _eval_tracks(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from prediction.predictor import MODES, Predictor, PredictorConfig, load_networks
+    from prediction.modes import MODES
+    from prediction.predictor import Predictor, PredictorConfig, load_networks
 
     _check_count("--flights", args.flights)
     networks, version = load_networks(args.weights)
