@@ -22,10 +22,10 @@ from sim.flight import fly
 from sim.launcher import launch
 from tests.predictions import physics_prediction
 from ttbot.messages import Ack, FrameSet, Heartbeat
-from ttbot.nodes.base import NodeConfig
+from ttbot.nodes.config import NodeConfig
+from ttbot.nodes.group import make_node
 from ttbot.nodes.liveness import Liveness, NodeFailure
 from ttbot.transport import Bus, free_loopback_port, open_session
-from ttbot.trials import make_node
 
 
 def test_free_running_predictor_and_planner_send_a_swing():

@@ -36,7 +36,7 @@ from sim.referee import TrialEvent
 from ttbot import messages
 from ttbot.errors import ConfigError
 from ttbot.messages import Ack, FrameSet, Heartbeat, PlanSummary, TrialInfo
-from ttbot.nodes.base import NodeConfig
+from ttbot.nodes.config import NodeConfig
 from ttbot.nodes.perception_node import encode_image
 from ttbot.nodes.planner_node import PlannerNode
 from ttbot.recording import Recorder, RecorderConfig, read_messages, replay, trial_spans

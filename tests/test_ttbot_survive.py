@@ -23,7 +23,8 @@ import pytest
 from sim.launcher import launch
 from ttbot.nodes.sim_node import TrialRecord
 from ttbot.report import print_table, write_report
-from ttbot.trials import TrialsConfig, TrialsResult, summarize
+from ttbot.trial_stats import summarize
+from ttbot.trials import TrialsConfig, TrialsResult
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIALS = ["--camera-mode", "projected", "--predictor", "physics", "--processes"]

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from ttbot.errors import ConfigError
-from ttbot.trials import TrialsConfig, TrialsResult, incoming_balls, run_chunk, summarize
+from ttbot.trial_stats import summarize
+from ttbot.trials import TrialsConfig, TrialsResult, incoming_balls, run_chunk
 
 FPS = 50  # the sim triggers at 200 Hz: the video plays at a quarter of real speed
 

@@ -18,7 +18,8 @@ from ttbot.campaign.executors import Executor, LocalExecutor, RayExecutor, exit_
 from ttbot.campaign.grid import Cell
 from ttbot.campaign.store import Kept, TrialStore, record_from_dict
 from ttbot.nodes.sim_node import TrialRecord
-from ttbot.trials import incoming_balls, summarize
+from ttbot.trial_stats import summarize
+from ttbot.trials import incoming_balls
 
 MAX_CHUNK = 25  # trials per chunk at most: a chunk pays its set-up (world, nodes, sessions) once [-]
 

@@ -196,9 +196,10 @@ def _run_node(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from ttbot.messages import Heartbeat
-    from ttbot.nodes.base import NodeConfig
+    from ttbot.nodes.config import NodeConfig
+    from ttbot.nodes.group import make_node
     from ttbot.transport import Bus, open_session
-    from ttbot.trials import die_with_parent, make_node
+    from ttbot.workers import die_with_parent
 
     if args.parent:
         die_with_parent(args.parent)

@@ -1,71 +1,21 @@
-"""What every node shares: its configuration, the lockstep loop, readiness, heartbeats and shutdown."""
+"""What every node shares: the lockstep loop, readiness, heartbeats and shutdown (its configuration:
+`ttbot.nodes.config`)."""
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Any
 
-from ttbot.errors import ConfigError, TransportError, TTBotError
+from ttbot.errors import TransportError, TTBotError
 from ttbot.messages import Ack, TrialInfo
+from ttbot.nodes.config import NodeConfig
 from ttbot.nodes.liveness import FAILED, WAIT_SLICE_S, Beat
 from ttbot.transport import Bus, Latest, Queue
 
 log = logging.getLogger("ttbot.nodes")
-
-NODE_NAMES = ("perception", "predictor", "planner")
-
-
-@dataclass(frozen=True, kw_only=True)
-class NodeConfig:
-    """Settings every node reads (handed as JSON to nodes in other processes, `ttbot run --node-config`).
-
-    Attributes:
-        prefix: key-expression prefix.
-        rig: rig file ("" = the bundled default).
-        robot: robot name.
-        predictor: "physics", "lstm" or "hybrid".
-        target: default landing target (x, y) on the opponent's half [m].
-        latency_s: trigger-to-action latency the planner plans for [s].
-        timeout_s: the longest wait for an upstream message in lockstep [s] (wall time).
-        free: free-running (real cameras, a real arm): no lockstep; perception takes the newest frames,
-            the planner the newest prediction and arm state, and nothing waits for anything.
-    """
-
-    prefix: str = "tt"
-    rig: str = ""
-    robot: str = "kr6"
-    predictor: str = "hybrid"
-    target: tuple[float, float] = (0.9, 0.0)
-    latency_s: float = 0.015
-    timeout_s: float = 30.0
-    free: bool = False
-
-    def to_json(self) -> str:
-        return json.dumps(asdict(self))
-
-    @classmethod
-    def from_json(cls, text: str, source: str) -> NodeConfig:
-        """The config in JSON `text`; `ConfigError` naming `source` (a file, "stdin") if it is not one."""
-        try:
-            data = json.loads(text)
-            data["target"] = tuple(data["target"])
-            return cls(**data)
-        except (ValueError, TypeError, KeyError) as exc:
-            raise ConfigError(f"{source}: not a node config: {exc}") from exc
-
-    @classmethod
-    def from_file(cls, path: str | Path) -> NodeConfig:
-        try:
-            text = Path(path).read_text()
-        except OSError as exc:
-            raise ConfigError(f"{path}: not a node config: {exc}") from exc
-        return cls.from_json(text, str(path))
 
 
 class NodeStopped(TTBotError):

@@ -86,7 +86,7 @@ class Liveness:
     A heartbeat counts as seen when `check` drains it from `heartbeats`; the simulator calls `check` at
     least every `WAIT_SLICE_S` while it waits for a node, so a silent node is named within
     `DEAD_AFTER_S` (plus a slice) of the wait's start. `also` is called first on every check: the owner's
-    own test of the nodes (`_Nodes.check`: a node process that exited, a node thread that raised), which
+    own test of the nodes (`NodeGroup.check`: a node process that exited, a node thread that raised), which
     knows sooner and says more than silence.
     """
 

@@ -10,7 +10,8 @@ from perception.rig import load_rig
 from perception.tracker import Tracker
 from ttbot.errors import DecodeError
 from ttbot.messages import FrameSet
-from ttbot.nodes.base import LockstepNode, NodeConfig
+from ttbot.nodes.base import LockstepNode
+from ttbot.nodes.config import NodeConfig
 from ttbot.transport import Bus, Latest, Queue
 
 RAW_HEADER = struct.Struct("<III")  # height, width, channels

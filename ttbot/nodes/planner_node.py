@@ -17,7 +17,8 @@ from prediction.types import BallPrediction
 from robots.trajectory import JointState, JointTrajectory
 from ttbot.errors import TransportError
 from ttbot.messages import Ack, PlanSummary, TrialInfo
-from ttbot.nodes.base import LockstepNode, NodeConfig
+from ttbot.nodes.base import LockstepNode
+from ttbot.nodes.config import NodeConfig
 from ttbot.transport import Bus, Latest, Queue
 
 NAN3 = (math.nan, math.nan, math.nan)

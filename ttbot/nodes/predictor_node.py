@@ -6,7 +6,8 @@ from perception.observation import BallObservation
 from prediction.predictor import Predictor, PredictorConfig
 from ttbot.errors import TransportError
 from ttbot.messages import Ack
-from ttbot.nodes.base import LockstepNode, NodeConfig
+from ttbot.nodes.base import LockstepNode
+from ttbot.nodes.config import NodeConfig
 from ttbot.transport import Bus, Queue
 
 

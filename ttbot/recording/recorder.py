@@ -304,7 +304,7 @@ def trials_recorder(config: TrialsConfig, prefix: str, port: int | None, worker:
     """The recorder of one `run_chunk` worker (`ttbot trials --record DIR` / `--live`): every key under the
     worker's `prefix`, into `DIR/trials-w<worker>.mcap`, served live on `live_port + worker`; it connects
     to the simulator's session on loopback `port` (or opens from the trials' Zenoh config)."""
-    from ttbot.nodes.base import NodeConfig
+    from ttbot.nodes.config import NodeConfig
 
     rc = RecorderConfig(
         keys=f"{prefix}/**",

@@ -1,0 +1,87 @@
+"""The statistics of a run of trials (`ttbot trials --json`, a campaign's cells): rates and percentiles
+(`sim.stats`) of what the simulator measured in each trial (`TrialRecord`), with the message counts, the
+cost of real time and the faults injected."""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import asdict
+from typing import TYPE_CHECKING, Any
+
+from sim import stats
+from sim.referee import OUTCOMES
+
+if TYPE_CHECKING:
+    from ttbot.nodes.sim_node import TrialRecord
+    from ttbot.trials import TrialsConfig
+
+ON_TARGET_M = 0.2  # a return lands "on target" within this distance of the target [m]
+
+
+def summarize(
+    records: list[TrialRecord], messages: dict[str, Any], play_s: float, config: TrialsConfig
+) -> dict[str, Any]:
+    """The trials' statistics (the `--json` object). `play_s` [s] is the time spent playing trials (the
+    slowest worker's, once its world and nodes are up): `trials_per_s` is the throughput, set-up
+    excluded; `wall_s` (added by `run_trials`) includes it."""
+    outcomes = Counter(r.outcome for r in records)
+    valid = [r for r in records if r.outcome != "invalid_incoming"]
+    landing = [r.landing_error_m for r in valid if r.landing_error_m is not None]
+    on_target = sum(1 for e in landing if e <= ON_TARGET_M)
+    pred_err = [r.prediction_error_at_hit_mm for r in valid if r.prediction_error_at_hit_mm is not None]
+    plan_ms = [v for r in records for v in r.plan_ms]
+    o2c = [v for r in records for v in r.obs_to_command_ms]
+    overall = stats.rates([r.outcome for r in records])
+    return {
+        **overall,
+        "on_target_rate": on_target / len(valid) if valid else None,
+        "landing_error_m_median": stats.percentile(landing, 50),
+        "outcomes": {k: outcomes.get(k, 0) for k in OUTCOMES},
+        **{
+            kind: stats.rates([r.outcome for r in records if r.serve == (kind == "serves")])
+            for kind in ("serves", "rally")
+        },
+        "prediction_error_at_hit_mm_median": stats.percentile(pred_err, 50),
+        "plan_ms_p50": stats.percentile(plan_ms, 50),
+        "plan_ms_p99": stats.percentile(plan_ms, 99),
+        "obs_to_command_ms_p50": stats.percentile(o2c, 50),
+        "obs_to_command_ms_p99": stats.percentile(o2c, 99),
+        "messages": {"per_key": messages, "lost": sum(v.get("lost", 0) for v in messages.values())},
+        "safety_rejections": sum(r.rejected for r in records),
+        **({"realtime": realtime_summary(records)} if config.realtime else {}),
+        **({"faults": faults_summary(records, config)} if config.faults.any else {}),
+        "trials_per_s": len(records) / play_s if play_s > 0 else None,
+        "seed": config.seed,
+        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(config).items()},
+    }
+
+
+def realtime_summary(records: list[TrialRecord]) -> dict[str, Any]:
+    """What running at wall-clock pace cost, over the trials (`RealtimeCounts`; times [ms])."""
+    rts = [r.realtime for r in records if r.realtime is not None]
+    lag = [v for rt in rts for v in rt.world_lag_ms]
+    late = [v for rt in rts for v in rt.late_ms]
+    frames, steps = sum(r.frames for r in records), sum(rt.steps for rt in rts)
+    preds = sum(rt.predictions for rt in rts)
+    return {
+        "note": "outcomes depend on this machine's timing: not reproducible ball by ball",
+        "frames": frames,
+        "frames_dropped": sum(rt.frames_dropped for rt in rts),
+        "predictions": preds,
+        "predictions_superseded": sum(rt.predictions_superseded for rt in rts),
+        "commands": sum(r.commands for r in records),
+        "late_plans": sum(rt.late_plans for rt in rts),
+        "late_ms_p50": stats.percentile(late, 50),
+        "world_lag_ms_p50": stats.percentile(lag, 50),
+        "world_lag_ms_p99": stats.percentile(lag, 99),
+        "world_lag_ms_max": max(lag) if lag else None,
+        "steps_behind_share": sum(rt.steps_behind for rt in rts) / steps if steps else None,
+    }
+
+
+def faults_summary(records: list[TrialRecord], config: TrialsConfig) -> dict[str, Any]:
+    """The faults injected (`--fault` names and values) and what they did, summed over the trials."""
+    injected: Counter[str] = Counter()
+    for r in records:
+        injected.update(r.faults)
+    return {**config.faults.as_dict(), "injected": dict(injected)}
