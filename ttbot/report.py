@@ -13,6 +13,8 @@ import numpy as np
 
 from prediction.table import HALF_LENGTH_M, HALF_WIDTH_M
 from sim.referee import OUTCOMES
+from ttbot.nodes.sim_node import TrialRecord
+from ttbot.trial_stats import ON_TARGET_M
 from ttbot.trials import TrialsResult
 
 SPEED_BANDS = ((0.0, 5.0), (5.0, 7.0), (7.0, 10.0), (10.0, 99.0))  # [m/s]
@@ -41,7 +43,7 @@ def print_table(s: dict[str, Any]) -> None:
         ),
         ("hit rate", _rate(s, "hit_rate")),
         ("return rate", _rate(s, "return_rate")),
-        ("on target (< 0.2 m)", _fmt(s["on_target_rate"], True)),
+        (f"on target (< {ON_TARGET_M:g} m)", _fmt(s["on_target_rate"], True)),
         ("landing error median", f"{_fmt(s['landing_error_m_median'])} m"),
         ("prediction error at hit", f"{_fmt(s['prediction_error_at_hit_mm_median'])} mm (median)"),
         ("plan time p50 / p99", f"{_fmt(s['plan_ms_p50'])} / {_fmt(s['plan_ms_p99'])} ms"),
@@ -163,13 +165,21 @@ def _vec(v: Any) -> str:
 
 
 def _plots(result: TrialsResult, out: Path) -> None:
+    """The report's PNG plots: where the balls landed, the outcomes by kind of ball, the prediction error."""
     import matplotlib
 
     matplotlib.use("Agg")
+    _landing_plot(result.records, out / "landing.png")
+    _outcomes_plot(result.records, out / "outcomes.png")
+    predictor = result.summary["config"]["predictor"]
+    _prediction_error_plot(result.records, predictor, out / "prediction_error.png")
+
+
+def _landing_plot(recs: list[TrialRecord], path: Path) -> None:
+    """The first bounce after the racket of each return, net and out ball, on a drawn table, with the
+    targets and their circles of `ON_TARGET_M`."""
     import matplotlib.pyplot as plt
 
-    recs = result.records
-    # landing points on a drawn table
     fig, ax = plt.subplots(figsize=(8, 4.8))
     ax.add_patch(
         plt.Rectangle(
@@ -197,7 +207,7 @@ def _plots(result: TrialsResult, out: Path) -> None:
     targets = np.array([r.target for r in recs]).reshape(-1, 2)  # none where a node died in the first trial
     ax.scatter(targets[:, 0], targets[:, 1], marker="+", s=60, color="yellow", label="target", zorder=2)
     for t in {tuple(x) for x in targets.tolist()}:
-        ax.add_patch(plt.Circle(t, 0.2, fill=False, color="yellow", ls="--", zorder=2))
+        ax.add_patch(plt.Circle(t, ON_TARGET_M, fill=False, color="yellow", ls="--", zorder=2))
     ax.set_xlim(-2.2, 2.2)
     ax.set_ylim(-1.3, 1.3)
     ax.set_aspect("equal")
@@ -206,10 +216,14 @@ def _plots(result: TrialsResult, out: Path) -> None:
     ax.set_title("First bounce after the racket")
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "landing.png", dpi=120)
+    fig.savefig(path, dpi=120)
     plt.close(fig)
 
-    # outcome rates by spin type and by speed band
+
+def _outcomes_plot(recs: list[TrialRecord], path: Path) -> None:
+    """The share of each outcome by spin type and by speed band (`SPEED_BANDS`)."""
+    import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     groups = {
         "spin type": [
@@ -237,10 +251,15 @@ def _plots(result: TrialsResult, out: Path) -> None:
         ax.set_ylabel("share of trials")
     axes[1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
-    fig.savefig(out / "outcomes.png", dpi=120)
+    fig.savefig(path, dpi=120)
     plt.close(fig)
 
-    # prediction error against time to hit
+
+def _prediction_error_plot(recs: list[TrialRecord], predictor: str, path: Path) -> None:
+    """Each prediction's error at the racket's contact against how long before it the prediction came,
+    with the median in 25 ms bins."""
+    import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(7, 4))
     pts = (
         np.array([p for r in recs for p in r.prediction_errors])
@@ -261,8 +280,8 @@ def _plots(result: TrialsResult, out: Path) -> None:
         ax.legend()
     ax.set_xlabel("time to racket contact [ms]")
     ax.set_ylabel("predicted position error at contact [mm]")
-    ax.set_title(f"Prediction error ({result.summary['config']['predictor']})")
+    ax.set_title(f"Prediction error ({predictor})")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "prediction_error.png", dpi=120)
+    fig.savefig(path, dpi=120)
     plt.close(fig)

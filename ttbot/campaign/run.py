@@ -85,16 +85,13 @@ def run_campaign(
     and every new one is written there (`TrialStore`). Chunks hold at most `max_chunk` trials, fewer
     where that gives every worker one. tqdm bars on stderr: the campaign's, and one per cell.
     """
-    from tqdm import tqdm
-
     workers = workers or len(os.sched_getaffinity(0))
     store = TrialStore(out)
-    by_id = {c.id: c for c in cells}
     runner: Executor | None = None
     bars: dict[str, Any] = {}
     on_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, exit_on_sigterm) if on_main else None  # unwind, stop workers
-    aborted, played = True, 0
+    aborted = True
     try:
         balls = _balls(cells)
         kept = {c.id: store.load(c, balls[c.id]) for c in cells}
@@ -102,52 +99,16 @@ def run_campaign(
             c.id: [i for i in range(len(balls[c.id])) if i + 1 not in kept[c.id].records] for c in cells
         }
         n_missing, n_kept = sum(map(len, missing.values())), sum(len(k.records) for k in kept.values())
-        bars["campaign"] = tqdm(
-            total=n_missing + n_kept, initial=n_kept, desc="campaign", unit="trial", file=sys.stderr,
-            disable=not progress,
-        )  # fmt: skip
-        for k, c in enumerate(cells):
-            bars[c.id] = tqdm(
-                total=len(balls[c.id]), initial=len(kept[c.id].records), desc=c.label, unit="trial",
-                file=sys.stderr, disable=not progress, position=k + 1,
-            )  # fmt: skip
-
-        def keep(cell_id: str, record: dict[str, Any]) -> None:
-            nonlocal played
-            if record["index"] not in kept[cell_id].records:  # a retried chunk sends its trials again
-                kept[cell_id].records[record["index"]] = record_from_dict(record)
-                store.add_trial(by_id[cell_id], record)
-                played += 1
-                bars["campaign"].update(1)
-                bars[cell_id].update(1)
-
+        _open_bars(bars, cells, balls, kept, n_missing + n_kept, n_kept, progress)
+        keeper = _Keeper(cells, kept, store, bars)
         t0 = time.perf_counter()
         if n_missing:
             local = executor == "local"
             runner = LocalExecutor(min(workers, n_missing)) if local else RayExecutor(address, workers)
             size = max(1, min(max_chunk, math.ceil(n_missing / runner.parallelism)))
-            chunk_no = 0
-            for c in cells:
-                for start in range(0, len(missing[c.id]), size):
-                    prefix = f"{c.config.prefix}/{c.id}/{chunk_no}"  # its own keys: no cross-talk
-                    config = dataclasses.replace(c.config, prefix=prefix, workers=1)
-                    runner.submit(config, c.id, missing[c.id][start : start + size], balls[c.id])
-                    chunk_no += 1
+            _submit_chunks(runner, cells, missing, balls, size)
             while runner.pending:
-                trials, chunks = runner.wait(0.2)
-                for cell_id, record in trials:
-                    keep(cell_id, record)
-                for chunk in chunks:
-                    for record in chunk["records"]:
-                        keep(chunk["cell"], record)
-                    cell = by_id[chunk["cell"]]
-                    entry = {
-                        "trials": [r["index"] for r in chunk["records"]],
-                        "play_s": chunk["play_s"],
-                        "messages": _rekey(chunk["messages"], chunk["prefix"], cell.config.prefix),
-                    }
-                    kept[cell.id].chunks.append(entry)
-                    store.add_chunk(cell, entry)
+                keeper.take(*runner.wait(0.2))
         wall = time.perf_counter() - t0
         aborted = False
     finally:
@@ -162,10 +123,86 @@ def run_campaign(
         cells=[_cell_result(c, kept[c.id]) for c in cells],
         executor=executor,
         workers=runner.parallelism if runner is not None else workers,
-        trials_run=played,
+        trials_run=keeper.played,
         trials_kept=n_kept,
         wall_s=wall,
     )
+
+
+def _open_bars(
+    bars: dict[str, Any],
+    cells: list[Cell],
+    balls: dict[str, list[Ball]],
+    kept: dict[str, Kept],
+    total: int,
+    n_kept: int,
+    progress: bool,
+) -> None:
+    """Open into `bars` the tqdm bars on stderr: the campaign's ("campaign", of `total` trials), and one
+    per cell (by its id) under it, each from the trials already kept."""
+    from tqdm import tqdm
+
+    bars["campaign"] = tqdm(
+        total=total, initial=n_kept, desc="campaign", unit="trial", file=sys.stderr, disable=not progress,
+    )  # fmt: skip
+    for k, c in enumerate(cells):
+        bars[c.id] = tqdm(
+            total=len(balls[c.id]), initial=len(kept[c.id].records), desc=c.label, unit="trial",
+            file=sys.stderr, disable=not progress, position=k + 1,
+        )  # fmt: skip
+
+
+def _submit_chunks(
+    runner: Executor,
+    cells: list[Cell],
+    missing: dict[str, list[int]],
+    balls: dict[str, list[Ball]],
+    size: int,
+) -> None:
+    """Submit each cell's `missing` trials to `runner`, in chunks of `size` on one worker each, every chunk
+    under its own key prefix (`<prefix>/<cell id>/<chunk>`): no cross-talk."""
+    chunk_no = 0
+    for c in cells:
+        for start in range(0, len(missing[c.id]), size):
+            prefix = f"{c.config.prefix}/{c.id}/{chunk_no}"
+            config = dataclasses.replace(c.config, prefix=prefix, workers=1)
+            runner.submit(config, c.id, missing[c.id][start : start + size], balls[c.id])
+            chunk_no += 1
+
+
+class _Keeper:
+    """Keeps what the chunks send: each trial once (a retried chunk sends its trials again), in its cell's
+    `kept` trials, in the store and on the bars; each finished chunk's time and message counts. `played`
+    counts the trials this run played."""
+
+    def __init__(self, cells: list[Cell], kept: dict[str, Kept], store: TrialStore, bars: dict[str, Any]):
+        self.by_id = {c.id: c for c in cells}
+        self.kept, self.store, self.bars = kept, store, bars
+        self.played = 0
+
+    def take(self, trials: list[tuple[str, dict[str, Any]]], chunks: list[dict[str, Any]]) -> None:
+        """Keep the trials sent as they finished ((cell id, record)), then the chunks that ended."""
+        for cell_id, record in trials:
+            self.keep(cell_id, record)
+        for chunk in chunks:
+            for record in chunk["records"]:
+                self.keep(chunk["cell"], record)
+            cell = self.by_id[chunk["cell"]]
+            entry = {
+                "trials": [r["index"] for r in chunk["records"]],
+                "play_s": chunk["play_s"],
+                "messages": _rekey(chunk["messages"], chunk["prefix"], cell.config.prefix),
+            }
+            self.kept[cell.id].chunks.append(entry)
+            self.store.add_chunk(cell, entry)
+
+    def keep(self, cell_id: str, record: dict[str, Any]) -> None:
+        if record["index"] not in self.kept[cell_id].records:
+            self.kept[cell_id].records[record["index"]] = record_from_dict(record)
+            self.store.add_trial(self.by_id[cell_id], record)
+            self.played += 1
+            self.bars["campaign"].update(1)
+            self.bars[cell_id].update(1)
 
 
 def _balls(cells: list[Cell]) -> dict[str, list[Ball]]:

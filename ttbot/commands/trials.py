@@ -10,7 +10,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from prediction.modes import MODES as PREDICTORS
+from sim.camera_modes import MODES as CAMERA_MODES
 from ttbot.errors import InputError
+from ttbot.nodes.names import NODE_NAMES
 
 EXIT_INCOMPLETE = 3  # `ttbot trials`: a node died or failed; the finished trials are reported
 
@@ -26,6 +29,15 @@ def _xy(text: str) -> tuple[float, float]:
 def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
     """Add `ttbot trials` and `ttbot run`."""
     p = sub.add_parser("trials", help="closed-loop hit trials in MuJoCo over Zenoh, with their statistics")
+    _add_play_options(p)
+    _add_world_options(p)
+    _add_output_options(p)
+    p.set_defaults(func=_trials)
+    _add_run(sub)
+
+
+def _add_play_options(p: argparse.ArgumentParser) -> None:
+    """`ttbot trials`: which balls, played by which robot, cameras and predictor, where, and the report."""
     p.add_argument("--n", type=int, default=100, help="number of incoming balls (default 100)")
     p.add_argument("--seed", type=int, default=0)
     src = p.add_mutually_exclusive_group()
@@ -33,8 +45,8 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
     src.add_argument("--balls", default="", help="a ball file (JSON Lines); its first N balls are played")
     p.add_argument("--robot", default="kr6")
     p.add_argument("--rig", default="", help="camera rig file (default: the bundled stereo pair)")
-    p.add_argument("--camera-mode", default="drawn", choices=("projected", "drawn", "rendered"))
-    p.add_argument("--predictor", default="hybrid", choices=("physics", "lstm", "hybrid"))
+    p.add_argument("--camera-mode", default="drawn", choices=CAMERA_MODES)
+    p.add_argument("--predictor", default="hybrid", choices=PREDICTORS)
     p.add_argument("--target", type=_xy, default=(0.9, 0.0), help="landing target X,Y [m] (default 0.9,0)")
     p.add_argument("--workers", type=int, default=1, help="worker processes, each with its own sessions")
     p.add_argument("--processes", action="store_true", help="run each node as its own OS process")
@@ -43,6 +55,10 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
     p.add_argument(
         "--report", default="", help="write the JSON, a per-trial CSV and PNG plots to this folder"
     )
+
+
+def _add_world_options(p: argparse.ArgumentParser) -> None:
+    """`ttbot trials`: the ball's spread, the faults injected, and real time instead of lockstep."""
     p.add_argument(
         "--ball-spread",
         action="store_true",
@@ -66,6 +82,10 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
         "frames, prediction and arm state); outcomes then depend on this machine's timing "
         "(default: lockstep, deterministic)",
     )
+
+
+def _add_output_options(p: argparse.ArgumentParser) -> None:
+    """`ttbot trials`: the video, the recording, the live view, and the JSON on stdout."""
     p.add_argument("--video", default="", help="render the trials from a broadcast camera to this MP4 file")
     p.add_argument(
         "--record",
@@ -95,10 +115,12 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
         help="record / serve every Nth camera frame as an image (default 10)",
     )
     p.add_argument("--json", action="store_true", help="print the statistics as one JSON object, last line")
-    p.set_defaults(func=_trials)
 
+
+def _add_run(sub: argparse._SubParsersAction) -> None:
+    """Add `ttbot run NODE`."""
     r = sub.add_parser("run", help="run one node against a Zenoh network")
-    r.add_argument("node", choices=("perception", "predictor", "planner"))
+    r.add_argument("node", choices=NODE_NAMES)
     r.add_argument(
         "--node-config",
         default="",
@@ -109,7 +131,7 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
     r.add_argument("--prefix", default="", help="key-expression prefix (default: the node config's, or tt)")
     r.add_argument("--rig", default="", help="rig file (perception)")
     r.add_argument("--robot", default="", help="robot name (planner)")
-    r.add_argument("--predictor", default="", choices=("", "physics", "lstm", "hybrid"))
+    r.add_argument("--predictor", default="", choices=("", *PREDICTORS))
     r.add_argument(
         "--free",
         action="store_true",

@@ -242,16 +242,7 @@ class SimNode:
             arrived = [(self.commands.arrivals.get(), c) for c in self.commands.drain()]
             plans += [(self._plan_arrival(), p) for p in self.plan_monitor.drain()]
             preds += self.pred_monitor.drain()
-            for arrival, traj in arrived:
-                late_s = w.t - traj.t0
-                if late_s > 0:
-                    rt.late_plans += 1
-                    rt.late_ms.append(1000.0 * late_s)
-                cause = [p.seq for a, p in plans if a <= arrival and p.trial == trial]
-                if cause:
-                    command_frame.append((cause[-1], arrival))
-                w.command(traj, w.t)
-                rec.commands += 1
+            self._apply_arrived(rec, arrived, plans, command_frame)
             w.step()
             rt.steps += 1
             for e in w.referee.events[seen_events:]:
@@ -272,6 +263,29 @@ class SimNode:
         self.pred_acks.drain()
         self._finish(rec, w, command_frame, preds, [p for _, p in plans])
         return rec
+
+    def _apply_arrived(
+        self,
+        rec: TrialRecord,
+        arrived: list[tuple[float, JointTrajectory]],
+        plans: list[tuple[float, PlanSummary]],
+        command_frame: list[tuple[int, float]],
+    ) -> None:
+        """Real time: start each command that has `arrived` (arrival wall time, command) now, counting it
+        late when its start has passed, and note the frame of the plan it came from (the newest of the
+        trial's `plans` that arrived before it) in `command_frame`."""
+        w, rt = self.world, rec.realtime
+        assert rt is not None
+        for arrival, traj in arrived:
+            late_s = w.t - traj.t0
+            if late_s > 0:
+                rt.late_plans += 1
+                rt.late_ms.append(1000.0 * late_s)
+            cause = [p.seq for a, p in plans if a <= arrival and p.trial == rec.index]
+            if cause:
+                command_frame.append((cause[-1], arrival))
+            w.command(traj, w.t)
+            rec.commands += 1
 
     def _plan_arrival(self) -> float:
         assert self.plan_monitor.arrivals is not None
