@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -47,7 +47,7 @@ class DetectorConfig:
 
     Attributes:
         hsv_low: lower HSV bound (OpenCV ranges: H in [0, 180), S and V in [0, 255]); orange by default.
-            For a white ball use e.g. hsv_low=(0, 0, 190), hsv_high=(180, 60, 255).
+            `BALL_COLOURS` holds named ranges (orange, white; `with_ball_colour`).
         hsv_high: upper HSV bound.
         min_radius_px: smallest accepted ball radius (ellipse semi-minor axis) [px].
         max_radius_px: largest accepted ball radius [px].
@@ -108,6 +108,23 @@ class DetectorConfig:
         ):
             v = getattr(self, name)
             check(isinstance(v, int) and lo <= v <= hi, self, name, f"an integer in [{lo}, {hi}]", v)
+
+
+BALL_COLOURS: dict[str, tuple[tuple[int, int, int], tuple[int, int, int]]] = {
+    # name: (hsv_low, hsv_high), OpenCV HSV ranges (H in [0, 180), S and V in [0, 255])
+    "orange": (DetectorConfig.hsv_low, DetectorConfig.hsv_high),
+    # white: unsaturated and bright; wide enough for a ball's shaded lower half and a warm light's tint.
+    # The table's white lines and any white wall pass it too: the background difference removes them.
+    "white": ((0, 0, 120), (180, 70, 255)),
+}
+
+
+def with_ball_colour(config: DetectorConfig, colour: str) -> DetectorConfig:
+    """`config` with the HSV range of the named ball colour (a key of `BALL_COLOURS`)."""
+    if colour not in BALL_COLOURS:
+        raise InputError(f"ball colour {colour!r}: must be one of {sorted(BALL_COLOURS)}")
+    low, high = BALL_COLOURS[colour]
+    return replace(config, hsv_low=low, hsv_high=high)
 
 
 @dataclass(frozen=True)
