@@ -196,7 +196,7 @@ def median_background(seq: FrameSequence, frames: int = MEDIAN_FRAMES) -> Image:
     idx = sorted({int(round(k)) for k in np.linspace(0, len(seq) - 1, min(frames, len(seq)))})
     stack = np.stack(seq.read(idx))
     out = np.empty(stack.shape[1:], dtype=np.uint8)
-    for r in range(0, out.shape[0], 64):  # by bands of rows: numpy's median works on a float64 copy
+    for r in range(0, seq.shape[0], 64):  # by bands of rows: numpy's median works on a float64 copy
         out[r : r + 64] = np.median(stack[:, r : r + 64], axis=0) + 0.5  # +0.5: an even count's midpoint
     return out
 
