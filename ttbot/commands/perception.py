@@ -95,7 +95,7 @@ def _register_offline(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar="FILE",
         help='ground truth: JSON Lines {"image": NAME_OR_INDEX, "u": px, "v": px} ("u": null: no ball) '
-        "or CSV image,u,v",
+        "or CSV image,u,v; a best detection within max(3 px, its radius) of the label is a hit",
     )
     d.set_defaults(func=_detect)
     _common_options(d)
