@@ -10,11 +10,18 @@
   command caused by that frame takes effect that much later (lockstep; with `--realtime` the
   compute's own latency is already real, and this fault is refused);
 - `torque_noise=F`: every 1 ms step, each motor's torque is disturbed by a normal of F times its
-  limit, the sum clipped to the limit (a noisy current loop, an unmodelled load).
+  limit, the sum clipped to the limit (a noisy current loop, an unmodelled load);
+- `loss=P`: each message a real rig and arm send over the network (camera frames, observations,
+  predictions, arm states, commands: `ttbot.transport.LOSSY`) is lost with probability P, by the
+  publishing node's own bus (`ttbot.transport.LossModel`); a node whose input of a frame is lost goes
+  on without it (the predictor without that observation, the planner on the arm's previous state, the
+  arm on its last command), and in lockstep the simulator does not wait for a frame it lost.
 
 Each draw comes from the trial's own generator (`Faults.rng`), so a seed gives the same faults, and the
-same trials, on every run. What was injected is counted per trial (`FaultCounts`). Bus message loss and
-a node killed and restarted during a trial are not simulated yet.
+same trials, on every run (message loss: a hash of the run's seed, the key, the trial and the frame, so
+that every process draws alike). What was injected is counted per trial (`FaultCounts`; the messages
+lost, per key, in the run's message counts). A node killed and restarted during a trial is not
+simulated yet.
 """
 
 from __future__ import annotations
@@ -37,8 +44,9 @@ _NAMES = {
     "outliers": "outliers",
     "delay": "delay_ms",
     "torque_noise": "torque_noise",
+    "loss": "loss",
 }
-NOT_YET = ("loss", "restart")  # the issue's faults this module does not simulate yet
+NOT_YET = ("restart",)  # the issue's faults this module does not simulate yet
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -51,6 +59,7 @@ class Faults:
         outliers: probability that a camera shows a false ball in place of the ball [-].
         delay_ms: the largest extra perception latency, drawn uniformly per frame [ms].
         torque_noise: standard deviation of the torque disturbance, as a share of each limit [-].
+        loss: probability that a network message of the rig or the arm is lost [-].
     """
 
     frame_drop: float = 0.0
@@ -58,6 +67,7 @@ class Faults:
     outliers: float = 0.0
     delay_ms: float = 0.0
     torque_noise: float = 0.0
+    loss: float = 0.0
 
     def __post_init__(self) -> None:
         check_range(self, "frame_drop", 0.0, 1.0)
@@ -65,11 +75,12 @@ class Faults:
         check_range(self, "outliers", 0.0, 1.0)
         check_range(self, "delay_ms", 0.0, 500.0)
         check_range(self, "torque_noise", 0.0, 1.0)
+        check_range(self, "loss", 0.0, 0.5)
 
     @staticmethod
     def parse(items: Sequence[str]) -> Faults:
         """Faults from `--fault NAME=VALUE` items (names: frame_drop, blind, outliers, delay,
-        torque_noise); a bad item is a ConfigError naming it and what is allowed."""
+        torque_noise, loss); a bad item is a ConfigError naming it and what is allowed."""
         values: dict[str, float] = {}
         for item in items:
             name, sep, text = item.partition("=")
@@ -103,13 +114,17 @@ class Faults:
 @dataclass
 class FaultCounts:
     """What one trial's faults injected: camera images lost (`frame_drop`), images a blind camera did
-    not see, false balls shown, frames whose perception was delayed, motor steps disturbed [-]."""
+    not see, false balls shown, frames whose perception was delayed, motor steps disturbed, and (`loss`)
+    the simulator's frame sets lost on their way to perception and the planner's commands lost on their
+    way to the arm [-] (every key's losses: the run's message counts, `lost_by_fault`)."""
 
     frames_dropped: int = 0
     blind_frames: int = 0
     outliers: int = 0
     delayed_frames: int = 0
     torque_steps: int = 0
+    frames_lost: int = 0
+    commands_lost: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)

@@ -12,6 +12,7 @@ from sim.faults import Faults, TrialFaults
 from sim.launcher import launch
 from sim.trial import TrialConfig, TrialWorld
 from ttbot.errors import ConfigError
+from ttbot.transport import LossModel
 from ttbot.trials import TrialsConfig, run_trials
 
 SPEC = robots.load("kr6")
@@ -33,7 +34,8 @@ def test_faults_parse_from_their_command_line_names():
         ("frame_drop=lots", "not a number"),
         ("frame_drop=inf", "finite"),
         ("frame_drop=1.5", "frame_drop"),
-        ("loss=0.05", "not simulated yet"),
+        ("restart=predictor", "not simulated yet"),
+        ("loss=0.9", "loss"),
     ],
 )
 def test_a_bad_fault_is_one_config_error(item, message):
@@ -94,3 +96,37 @@ def test_trials_with_faults_count_them_and_stay_deterministic():
     f = runs[0].summary["faults"]
     assert f["frame_drop"] == 0.2 and f["injected"]["frames_dropped"] > 0 and f["injected"]["outliers"] > 0
     assert sum(runs[0].summary["outcomes"].values()) == 2
+
+
+def test_message_loss_is_drawn_alike_everywhere_at_its_rate():
+    """Two loss models of one seed lose the same messages (the simulator relies on it to know which of
+    its frames no node will answer); the share lost is the probability; another seed loses others."""
+    keys = [
+        (f"tt/ball/{k}", trial, seq)
+        for k in ("observation", "prediction")
+        for trial in range(5)
+        for seq in range(500)
+    ]
+    a, b, other = LossModel(0.1, 3), LossModel(0.1, 3), LossModel(0.1, 4)
+    lost = [a.lost(*k) for k in keys]
+    assert lost == [b.lost(*k) for k in keys]
+    assert lost != [other.lost(*k) for k in keys]
+    assert 0.08 < np.mean(lost) < 0.12  # 5000 draws: the binomial's sd is 0.004
+    assert not any(LossModel(0.0, 3).lost(*k) for k in keys[:100])
+
+
+def test_trials_with_message_loss_end_every_trial_the_same_way_twice():
+    """Lost frames, observations, predictions, arm states and commands neither stall the lockstep nor
+    break its determinism; each key's losses are counted apart from transport losses (none)."""
+    config = TrialsConfig(n=3, seed=4, camera_mode="projected", faults=Faults(loss=0.1))
+    runs = [run_trials(config, progress=False) for _ in range(2)]
+    sig = [[(r.outcome, r.commands, r.frames, r.faults) for r in run.records] for run in runs]
+    assert sig[0] == sig[1]
+    summary = runs[0].summary
+    assert sum(summary["outcomes"].values()) == 3 and summary["messages"]["lost"] == 0
+    per_key = summary["messages"]["per_key"]
+    for name in ("camera/frames", "ball/observation", "ball/prediction", "arm/state"):
+        assert per_key[f"tt/{name}"]["lost_by_fault"] > 0, name
+    assert per_key["tt/ack/planner"]["lost_by_fault"] == 0  # the lockstep hand-overs are never lost
+    injected = summary["faults"]["injected"]
+    assert injected["frames_lost"] == per_key["tt/camera/frames"]["lost_by_fault"]

@@ -18,10 +18,16 @@ Subscribers come in two kinds: a `Queue` (every sample kept, in order; lockstep
 simulation uses it, and its counts prove nothing was lost) and `Latest` (a
 Zenoh ring channel of one: a real-time consumer sees only the newest sample,
 never a stale backlog).
+
+A bus may lose messages on purpose (`LossModel`, the `loss=P` fault of `ttbot trials`): its publishers
+of the keys a real robot sends over a network (`LOSSY`) drop each message with probability P, drawn
+from the run's seed, the key and the frame the message belongs to (`Bus.frame`), so the same messages
+are lost on every run and in every process, and the simulator can tell which of its own it lost.
 """
 
 from __future__ import annotations
 
+import hashlib
 import ipaddress
 import json
 import queue
@@ -147,26 +153,57 @@ def open_session(
         ) from exc
 
 
+LOSSY = ("frames", "observation", "prediction", "command", "state")
+"""The logical keys a `LossModel` loses messages on: what a real rig and arm send over a network (camera
+frames, observations, predictions, commands, arm states). The lockstep hand-overs (acks), trial infos,
+heartbeats and the simulator's monitors are the simulation's own scaffolding (or liveness) and never lost."""
+
+
+@dataclass(frozen=True)
+class LossModel:
+    """Messages lost on purpose: each message of a `LOSSY` key with probability `p` [-], drawn from
+    `seed`, its key, its trial and its frame (a hash, the same in every process)."""
+
+    p: float
+    seed: int = 0
+
+    def lost(self, key: str, trial: int, seq: int) -> bool:
+        """Whether the message of frame `seq` of trial `trial` on `key` (a full key expression) is lost."""
+        if self.p <= 0.0:
+            return False
+        digest = hashlib.blake2b(f"{self.seed}/{trial}/{seq}/{key}".encode(), digest_size=8).digest()
+        return int.from_bytes(digest, "little") / 2.0**64 < self.p
+
+
 @dataclass
 class Counts:
-    """Message counts of one publisher or one subscriber: published, received, dropped as undecodable."""
+    """Message counts of one publisher or one subscriber: published, received, dropped as undecodable,
+    and (a publisher's) lost on purpose by the bus's `LossModel`."""
 
     published: int = 0
     received: int = 0
     malformed: int = 0
     subscribers: int = 0
+    lost_by_fault: int = 0
 
 
 class Publisher:
     """Encodes and puts messages on one key."""
 
     def __init__(self, bus: Bus, name: str) -> None:
+        self.bus = bus
         self.key = bus.key(name)
         self._pub = bus.session.declare_publisher(self.key)
         self.counts = bus.counts_for(self.key, subscriber=False)
+        self.lossy = bus.loss is not None and name in LOSSY
 
     def put(self, message: Any) -> None:
-        self._pub.put(messages.encode(message))
+        """Encode and put `message`; on a lossy key it may be lost instead (`LossModel`, counted)."""
+        payload = messages.encode(message)
+        if self.lossy and self.bus.lost(self.key):
+            self.counts.lost_by_fault += 1
+            return
+        self._pub.put(payload)
         self.counts.published += 1
 
     def put_raw(self, payload: bytes) -> None:
@@ -266,6 +303,8 @@ class Bus:
 
     session: zenoh.Session
     prefix: str = "tt"
+    loss: LossModel | None = None
+    frame: tuple[int, int] = (0, 0)  # (trial, seq) of the frame being handled: what `loss` draws from
     counts: dict[str, Counts] = field(default_factory=dict)
     _subs: list[tuple[str, Counts]] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock)
@@ -277,6 +316,12 @@ class Bus:
     def key(self, name: str) -> str:
         """The key expression of a logical name (`KEYS`) or a relative key under the prefix."""
         return f"{self.prefix}/{KEYS.get(name, name)}"
+
+    def lost(self, key: str, frame: tuple[int, int] | None = None) -> bool:
+        """Whether this bus's `LossModel` loses the message on `key` (a full key) of `frame` (trial, seq;
+        default: the frame being handled)."""
+        trial, seq = self.frame if frame is None else frame
+        return self.loss is not None and self.loss.lost(key, trial, seq)
 
     def counts_for(self, key: str, subscriber: bool, keep_latest: bool = False) -> Counts:
         """The counts of a new publisher (shared per key) or of a new subscriber (its own); a keep-latest
@@ -301,7 +346,10 @@ class Bus:
         """Per key: messages published, subscribers and what they received, malformed; keep-latest
         subscribers and what they took apart ("latest_subscribers", "latest_received")."""
         with self._lock:
-            out = {k: {**_ROW, "published": c.published} for k, c in self.counts.items()}
+            out = {
+                k: {**_ROW, "published": c.published, "lost_by_fault": c.lost_by_fault}
+                for k, c in self.counts.items()
+            }
             for key, c in self._subs:
                 row = out.setdefault(key, dict(_ROW))
                 latest = "latest_" if c.subscribers == 0 else ""
@@ -318,6 +366,7 @@ _ROW = {
     "latest_subscribers": 0,
     "latest_received": 0,
     "malformed": 0,
+    "lost_by_fault": 0,
 }
 
 

@@ -88,6 +88,8 @@ class TrialsConfig(NodeSettings):
             **{**self.node_settings(), "prefix": prefix},
             latency_s=self.perception_latency_s + self.actuation_latency_s,
             free=self.realtime,
+            loss=self.faults.loss,
+            loss_seed=self.seed,
         )
 
 
@@ -155,7 +157,7 @@ def run_chunk(
     session = open_session(config.zenoh_config or None, listen=[f"tcp/127.0.0.1:{port}"])
     recorder = None
     try:
-        bus = Bus(session, prefix=prefix)
+        bus = Bus(session, prefix=prefix, loss=config.node_config(prefix).loss_model())
         if config.record or config.live:  # its own session, on the bus before the nodes
             from ttbot.recording.recorder import trials_recorder
 

@@ -73,7 +73,8 @@ def _add_world_options(p: argparse.ArgumentParser) -> None:
         help="inject a fault (repeatable): frame_drop=P (each camera image lost with probability P), "
         "blind=S (one camera blind for S seconds of the approach), outliers=P (a false ball in place "
         "of the ball), delay=MS (extra perception latency up to MS, per frame; lockstep only), "
-        "torque_noise=F (motor torques disturbed by F of their limits); see sim/faults.py",
+        "torque_noise=F (motor torques disturbed by F of their limits), loss=P (each network message of "
+        "the rig and the arm lost with probability P); see sim/faults.py",
     )
     p.add_argument(
         "--realtime",
@@ -242,7 +243,7 @@ def _run_node(args: argparse.Namespace) -> int:
     config = replace(config, **overrides, free=args.free or config.free)
     session = open_session(args.zenoh_config or None, connect=args.connect)
     try:
-        bus = Bus(session, prefix=config.prefix)
+        bus = Bus(session, prefix=config.prefix, loss=config.loss_model())
         node = make_node(args.node, bus, config)
         stop = threading.Event()
         control = bus.queue("heartbeat", Heartbeat)

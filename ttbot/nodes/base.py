@@ -7,13 +7,20 @@ import logging
 import threading
 import time
 from collections import Counter
-from typing import Any
+from collections.abc import Callable
+from typing import Any, NoReturn, TypeVar
 
 from ttbot.errors import TransportError, TTBotError
 from ttbot.messages import Ack, TrialInfo
 from ttbot.nodes.config import NodeConfig
 from ttbot.nodes.liveness import FAILED, WAIT_SLICE_S, Beat
 from ttbot.transport import Bus, Latest, Queue
+
+T = TypeVar("T")
+
+LOSS_GRACE_S = (
+    0.02  # under message loss, how long a node waits for an input its frame's hand-over announced [s]
+)
 
 log = logging.getLogger("ttbot.nodes")
 
@@ -43,6 +50,7 @@ class LockstepNode:
         self.trial = -1
         self.errors = 0
         self.dropped: Counter[str] = Counter()  # free-running: messages dropped, by kind of error
+        self.lost: Counter[str] = Counter()  # inputs lost by the `loss` fault, by what they were
         self.status = "alive"  # the heartbeat's text (set by this node's thread, read by the heartbeat's)
         self.t = 0.0  # time of the newest message handled [s]
         self._stop = threading.Event()
@@ -78,6 +86,26 @@ class LockstepNode:
                 )
         raise NodeStopped(f"{self.name}: stopped while waiting for {what}")
 
+    def take(self, q: Queue[T], is_for: Callable[[T], bool], what: str) -> T | None:
+        """The message of `q` for the frame being handled (`is_for(msg)`), skipping those of earlier
+        frames whose hand-over was lost; without message loss it must come (`wait`). Under the `loss`
+        fault it may have been lost: None when none has come within `LOSS_GRACE_S` (its frame's data is
+        published before that frame's hand-over, so it is normally queued already)."""
+        if self.bus.loss is None:
+            msg: T = self.wait(q, what)
+            if not is_for(msg):
+                self._out_of_step(msg, what)
+            return msg
+        end = time.monotonic() + LOSS_GRACE_S
+        while (got := q.get(timeout=max(0.0, end - time.monotonic()))) is not None:
+            if is_for(got):
+                return got
+        self.lost[what.split(" of ")[0]] += 1
+        return None
+
+    def _out_of_step(self, msg: Any, what: str) -> NoReturn:
+        raise TransportError(f"{self.name}: {type(msg).__name__} of t = {msg.t:.4f} s arrived for {what}")
+
     def handle(self, up: Any) -> None:
         trial = getattr(up, "trial", None)
         if trial is None:
@@ -88,6 +116,7 @@ class LockstepNode:
             self.trial = trial
             self.new_trial(trial)
         self.t = up.t
+        self.bus.frame = (trial, up.seq)  # what the bus's message loss (the `loss` fault) draws from
         has_data = self.step(up)
         self.ack_pub.put(Ack(t=up.t, seq=up.seq, trial=trial, node=self.name, has_data=has_data))
 

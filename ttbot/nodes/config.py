@@ -14,6 +14,7 @@ from prediction.modes import MODES as PREDICTORS
 from prediction.table import HALF_LENGTH_M, HALF_WIDTH_M, on_table
 from ttbot.config import check, from_mapping, load
 from ttbot.errors import ConfigError
+from ttbot.transport import LossModel
 
 TEXT_FORMATS = (".toml", ".yaml", ".yml")  # node config files `ttbot.config.load` reads; others are JSON
 
@@ -63,10 +64,23 @@ class NodeConfig(NodeSettings):
         latency_s: trigger-to-action latency the planner plans for [s].
         free: free-running (real cameras, a real arm): no lockstep; perception takes the newest frames,
             the planner the newest prediction and arm state, and nothing waits for anything.
+        loss: probability that the node's bus loses a network message it publishes (the `loss` fault,
+            `ttbot.transport.LossModel`) [-]; 0 = none.
+        loss_seed: the seed of those losses (the run's).
     """
 
     latency_s: float = 0.015
     free: bool = False
+    loss: float = 0.0
+    loss_seed: int = 0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check(0.0 <= self.loss <= 0.5, self, "loss", "a probability in [0, 0.5]", self.loss)
+
+    def loss_model(self) -> LossModel | None:
+        """The losses of this node's bus, or None without the fault."""
+        return LossModel(self.loss, self.loss_seed) if self.loss > 0 else None
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))

@@ -106,7 +106,7 @@ class NodeGroup:
         for name in NODE_NAMES:
             session = open_session(self.zenoh_config or None, connect=connect)
             self.sessions.append(session)
-            bus = Bus(session, prefix=node_config.prefix)
+            bus = Bus(session, prefix=node_config.prefix, loss=node_config.loss_model())
             self.buses.append(bus)
             node = make_node(name, bus, node_config)
             th = threading.Thread(target=self._run, args=(node,), name=f"ttbot-{name}", daemon=True)

@@ -15,7 +15,6 @@ import robots
 from planning.planner import HitPlanner, HitPlannerConfig
 from prediction.types import BallPrediction
 from robots.trajectory import JointState, JointTrajectory
-from ttbot.errors import TransportError
 from ttbot.messages import Ack, PlanSummary, TrialInfo
 from ttbot.nodes.base import LockstepNode
 from ttbot.nodes.config import NodeConfig
@@ -87,17 +86,14 @@ class PlannerNode(LockstepNode):
         else:
             # the simulator publishes one arm state per frame, before the frame: take exactly that one,
             # so that the plan does not depend on which message happened to arrive first
-            state = self.wait(self.states, f"the arm's state of frame {up.seq}")
-            if abs(state.t - up.t) > 1e-9:
-                raise TransportError(
-                    f"planner: arm state of t = {state.t:.4f} s arrived for frame at {up.t:.4f} s"
-                )
-            self.state = state
-            if not up.has_data:
+            now = self.take(self.states, lambda s: abs(s.t - up.t) <= 1e-9, f"arm state of frame {up.seq}")
+            self.state = now or self.state  # one lost (the `loss` fault): the arm's previous state
+            if not up.has_data or self.state is None:
                 return False
-            pred = self.wait(self.predictions, f"prediction of frame {up.seq}")
-            if pred.seq != up.seq:
-                raise TransportError(f"planner: prediction of frame {pred.seq} arrived for frame {up.seq}")
+            got = self.take(self.predictions, lambda p: p.seq == up.seq, f"prediction of frame {up.seq}")
+            if got is None:  # lost on the way: nothing new to plan on
+                return False
+            state, pred = self.state, got
         t0 = time.perf_counter()
         result = self.planner.plan(pred, state, self.target)
         plan_ms = 1000.0 * (time.perf_counter() - t0)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from perception.observation import BallObservation
 from prediction.predictor import Predictor, PredictorConfig
-from ttbot.errors import TransportError
 from ttbot.messages import Ack
 from ttbot.nodes.base import LockstepNode
 from ttbot.nodes.config import NodeConfig
@@ -41,9 +40,10 @@ class PredictorNode(LockstepNode):
         else:
             if not up.has_data:
                 return False
-            obs = self.wait(self.observations, f"observation of frame {up.seq}")
-            if obs.seq != up.seq:
-                raise TransportError(f"predictor: observation of frame {obs.seq} arrived for frame {up.seq}")
+            got = self.take(self.observations, lambda o: o.seq == up.seq, f"observation of frame {up.seq}")
+            if got is None:  # lost on the way (the `loss` fault): the filter goes on without it
+                return False
+            obs = got
         pred = self.predictor.update(obs.t, obs.seq, obs.xyz, obs.cov)
         if pred is None:
             return False

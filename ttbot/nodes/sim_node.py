@@ -181,22 +181,14 @@ class SimNode:
         command_frame: list[tuple[int, float]] = []  # (frame seq, arrival wall time)
         seen_events = 0
         while not w.done:
+            self.bus.frame = (trial, w.seq + 1)  # the frame about to be triggered (message loss draws)
             self.state_pub.put(w.arm_state())
             fs, t_frame = self._frameset(trial)
             self.frames_pub.put(fs)
-            ack = self._next(self.acks, f"the planner's answer to frame {fs.seq}")
-            if (ack.seq, ack.trial) != (fs.seq, trial):
-                raise TransportError(
-                    f"lockstep: planner answered frame {ack.seq} of trial {ack.trial}, "
-                    f"expected {fs.seq} of trial {trial}"
-                )
-            if ack.has_data:
-                traj = self.commands.get(timeout=self.timeout_s)
-                if traj is None:
-                    raise TransportError(f"lockstep: the command of frame {fs.seq} did not arrive")
+            traj = self._answer(fs, trial)
+            if traj is not None:
                 assert self.commands.arrivals is not None
-                arrival = self.commands.arrivals.get()
-                command_frame.append((fs.seq, arrival))
+                command_frame.append((fs.seq, self.commands.arrivals.get()))
                 w.command(traj, t_frame)
                 rec.commands += 1
             w.advance()
@@ -206,9 +198,33 @@ class SimNode:
             for e in w.referee.events[seen_events:]:
                 self.event_pub.put(e)
             seen_events = len(w.referee.events)
-        self._settle(rec.frames)
+        self._settle(rec.frames - w.faults.counts.frames_lost)
         self._finish(rec, w, command_frame, self._lockstep_predictions(), self.plan_monitor.drain())
         return rec
+
+    def _answer(self, fs: FrameSet, trial: int) -> JointTrajectory | None:
+        """The lockstep hand-over of frame `fs`: the planner's answer to it and the command it sent, or
+        None. Under the `loss` fault the simulator knows which of its own frame sets it lost (no node will
+        answer those) and which commands the planner's bus lost (the draws are the same everywhere)."""
+        counts = self.world.faults.counts
+        if self.bus.lost(self.frames_pub.key):
+            counts.frames_lost += 1
+            return None
+        ack = self._next(self.acks, f"the planner's answer to frame {fs.seq}")
+        if (ack.seq, ack.trial) != (fs.seq, trial):
+            raise TransportError(
+                f"lockstep: planner answered frame {ack.seq} of trial {ack.trial}, "
+                f"expected {fs.seq} of trial {trial}"
+            )
+        if not ack.has_data:
+            return None
+        if self.bus.lost(self.commands.key):
+            counts.commands_lost += 1
+            return None
+        traj = self.commands.get(timeout=self.timeout_s)
+        if traj is None:
+            raise TransportError(f"lockstep: the command of frame {fs.seq} did not arrive")
+        return traj
 
     def run_trial_realtime(
         self, trial: int, ball: Ball, seed: int, target: tuple[float, float]
@@ -234,6 +250,7 @@ class SimNode:
             if rt.steps % w.steps_per_frame == 0:
                 if self.liveness is not None:
                     self.liveness.check()
+                self.bus.frame = (trial, w.seq + 1)
                 self.state_pub.put(w.arm_state())
                 fs, _ = self._frameset(trial)
                 self.frames_pub.put(fs)
@@ -302,7 +319,10 @@ class SimNode:
 
     def _lockstep_predictions(self) -> list[BallPrediction]:
         """The trial's predictions: as many as the predictor's acks say it published."""
-        n_has = sum(1 for a in self.pred_acks.drain() if a.has_data)
+        key = self.pred_monitor.key  # predictions the predictor's bus lost (`loss`) never come
+        n_has = sum(
+            1 for a in self.pred_acks.drain() if a.has_data and not self.bus.lost(key, (a.trial, a.seq))
+        )
         preds = [self.pred_monitor.get(timeout=self.timeout_s) for _ in range(n_has)]
         if any(p is None for p in preds):
             raise TransportError("lockstep: a prediction did not reach the simulator's monitor")
