@@ -5,7 +5,8 @@
 the return's boundary problem), `ik` (OSQP QPs on the arm's kinematics, `robots.kinematics`),
 `motion` (Ruckig), `stroke` (one candidate to a swing that the drivers' safety layer,
 `robots.safety`, accepts), `keep_out` (the table, the floor and the net as that layer's keep-out
-boxes).
+boxes). `session.HitSession` runs the planner one ball after another, predictions and arm states in,
+the commands to send out: the planner node's loop and `ttbot bench plan`'s.
 """
 
 from planning.planner import HitPlanner, HitPlannerConfig, PlanDiagnostics, PlanResult
