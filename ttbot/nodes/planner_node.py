@@ -1,6 +1,8 @@
 """Planner node: `BallPrediction`s and `JointState`s in, `JointTrajectory` commands out.
 
-Every new prediction may re-plan. A plan takes effect `latency_s` after the
+The node is the transport of `planning.session.HitSession`: it takes each frame's prediction and arm
+state off the bus, hands them to the session, and publishes the plan's summary and the command the
+session returns. Every new prediction may re-plan. A plan takes effect `latency_s` after the
 frame that caused it (the latency model); the `HitPlanner` starts it from the
 state its running plan commands at that instant (continuous in position,
 velocity and acceleration), or from the measured state before the first plan.
@@ -9,12 +11,12 @@ velocity and acceleration), or from the measured state before the first plan.
 from __future__ import annotations
 
 import math
-import time
 
 import robots
-from planning.planner import HitPlanner, HitPlannerConfig
+from planning.config import HitPlannerConfig
+from planning.session import HitSession
 from prediction.types import BallPrediction
-from robots.trajectory import JointState, JointTrajectory
+from robots.trajectory import JointState
 from ttbot.errors import TransportError
 from ttbot.messages import Ack, PlanSummary, TrialInfo
 from ttbot.nodes.base import LockstepNode, NodeConfig
@@ -28,14 +30,15 @@ def _vec3(values: list[float]) -> tuple[float, float, float]:
 
 
 class PlannerNode(LockstepNode):
-    """Runs the `HitPlanner` on each prediction and sends the swing to the arm."""
+    """Runs the `HitSession` on each prediction and sends the swing to the arm."""
 
     name = "planner"
 
     def __init__(self, bus: Bus, config: NodeConfig) -> None:
         super().__init__(bus, config)
-        self.spec = robots.load(config.robot)
-        self.planner = HitPlanner(self.spec, HitPlannerConfig(latency_s=config.latency_s))
+        self.session = HitSession(
+            robots.load(config.robot), HitPlannerConfig(latency_s=config.latency_s), target=config.target
+        )
         self.acks: Queue[Ack] | None = None
         self.latest_predictions: Latest[BallPrediction] | None = None
         self.latest_states: Latest[JointState] | None = None
@@ -49,9 +52,7 @@ class PlannerNode(LockstepNode):
         self.trials: Queue[TrialInfo] | None = None if config.free else bus.queue("trial", TrialInfo)
         self.cmd_pub = bus.publisher("command")
         self.plan_pub = bus.publisher("plan")
-        self.target = config.target
         self.state: JointState | None = None
-        self.sent: JointTrajectory | None = None
 
     def upstream(self) -> Queue[Ack] | Latest[BallPrediction]:
         if self.acks is not None:
@@ -60,18 +61,16 @@ class PlannerNode(LockstepNode):
         return self.latest_predictions
 
     def new_trial(self, trial: int) -> None:
-        # a fresh planner (same precomputed region): no warm start carries over from the last trial, so a
-        # trial plays the same whichever trials ran before it in this process
-        self.planner = HitPlanner(self.spec, self.planner.config, region=self.planner.region)
-        self.sent, self.state = None, None
+        # a fresh planner (`HitSession.fresh_per_ball`): a trial plays the same whichever trials ran before
+        # it in this process
+        self.state = None
         if self.trials is None:  # free-running: the newest TrialInfo, if the simulator sends them
-            if self.trial_info is not None:
-                self.target = self.trial_info.target
+            self.session.new_ball(self.trial_info.target if self.trial_info is not None else None)
             return
         while True:
             info = self.wait(self.trials, f"trial info of trial {trial}")
             if info.trial == trial:
-                self.target = info.target
+                self.session.new_ball(info.target)
                 return
 
     def step(self, up: Ack | BallPrediction) -> bool:
@@ -97,10 +96,9 @@ class PlannerNode(LockstepNode):
             pred = self.wait(self.predictions, f"prediction of frame {up.seq}")
             if pred.seq != up.seq:
                 raise TransportError(f"planner: prediction of frame {pred.seq} arrived for frame {up.seq}")
-        t0 = time.perf_counter()
-        result = self.planner.plan(pred, state, self.target)
-        plan_ms = 1000.0 * (time.perf_counter() - t0)
-        d = result.diagnostics
+        command = self.session.step(pred, state)
+        assert self.session.last is not None
+        d = self.session.last.diagnostics
         self.plan_pub.put(
             PlanSummary(
                 t=up.t,
@@ -110,11 +108,10 @@ class PlannerNode(LockstepNode):
                 hit_t=d.hit_t,
                 hit_pos=_vec3(d.ball_pos),
                 racket_vel=_vec3(d.racket_vel),
-                plan_ms=plan_ms,
+                plan_ms=self.session.plan_ms,
             )
         )
-        if result.trajectory is None or result.trajectory is self.sent:
+        if command is None:
             return False
-        self.sent = result.trajectory
-        self.cmd_pub.put(result.trajectory)
+        self.cmd_pub.put(command)
         return True
