@@ -5,8 +5,9 @@ world (`sim.flight.fly`); their positions, with Gaussian noise (`--obs-noise-m`,
 noise stream), are fed at the rig's trigger rate to the predictor (`prediction.predictor.Predictor`
 in its "physics" mode: the filter's estimate and covariance rolled forward by the flight and bounce
 model) while the ball is in view of both cameras of the rig's first pair (`--rig`, default the
-bundled one); its `BallPrediction`s are what the planner sees. Plans are made where the closed loop
-makes them:
+bundled one); its `BallPrediction`s are what the planner sees. They go, with the state of an arm that
+follows its commands exactly, to the closed loop's own `planning.session.HitSession` (the planner
+node's), so plans are made where the closed loop makes them:
 
 * the first plan, from the ready pose at rest, at the first prediction the predictor publishes (its
   `init_points`-th observation in view) plus the perception latency (`sim.trial.LatencyModel`,
@@ -178,7 +179,7 @@ class _PlanBench:
     def __init__(self, args: argparse.Namespace) -> None:
         import robots
         from perception.rig import load_rig
-        from planning.planner import HitPlanner
+        from planning.session import HitSession
         from prediction.estimator import EstimatorConfig
         from robots.safety import SafetyLayer
         from sim.trial import LatencyModel
@@ -186,12 +187,14 @@ class _PlanBench:
         self.args, self.target = args, _target(args.target)
         self.spec = robots.load(args.robot)
         tic = time.perf_counter()
-        self.planner = HitPlanner(self.spec)
+        # the loop's session, its planner reset between balls rather than made anew (`fresh_per_ball`):
+        # the bench's figures as they have always been
+        self.session = HitSession(self.spec, target=self.target, fresh_per_ball=False)
         self.setup_s = time.perf_counter() - tic
         self.rig = load_rig(args.rig)
         self.frame_dt, self.latency = 1.0 / self.rig.trigger_hz, LatencyModel().perception_s
         self.init_points = EstimatorConfig().init_points
-        self.safety = SafetyLayer(self.spec, self.planner.config.safety)
+        self.safety = SafetyLayer(self.spec, self.session.planner.config.safety)
         self.tally = _Tally()
 
     def ball(self, i: int, ball: Any) -> None:
@@ -225,15 +228,12 @@ class _PlanBench:
         self._aims(flight, first, running)
 
     def _plans(self, obs: _Observer, t_first: float, seen_until: float) -> tuple[Any, Any, Any]:
-        """Plan at every prediction, from the ready pose until a plan is found, then from the running
-        plan's commanded state until contact; the first plan found, the running one and the last
-        failed one (None each if none)."""
-        from planning.hit_point import candidates
-        from robots.trajectory import JointState
-
-        spec, planner, tally = self.spec, self.planner, self.tally
-        planner.reset()
-        running: Any = None
+        """Feed every prediction to the session (`planning.session.HitSession`, the arm following its
+        commands exactly: from the ready pose until a plan is found, then from the running plan's
+        commanded state) until contact; the first plan found, the running one and the last failed one
+        (None each if none)."""
+        session, tally = self.session, self.tally
+        session.new_ball()
         first: Any = None
         attempts, last_fail, reach = 0, None, False
         for t in np.arange(t_first, seen_until + 1e-9, self.frame_dt):
@@ -241,24 +241,17 @@ class _PlanBench:
             if pred is None:
                 continue
             t_plan = pred.t + self.latency  # the prediction arrives the perception latency after its frame
-            if running is not None and t_plan >= running.diagnostics.hit_t:
+            if session.contact_passed(t_plan):
                 break
-            if running is None:
-                q, dq, ddq = spec.q_ready, np.zeros(spec.nq), np.zeros(spec.nq)
-            else:
-                q, dq, ddq = running.trajectory.sample(t_plan)
-            state = JointState(t=t_plan, names=spec.joint_names, q=q, dq=dq, ddq=ddq)
             if first is None and attempts == 0:  # reachability as the region saw it at the first prediction
-                reach = bool(
-                    candidates(pred, t_plan, spec.q_ready, spec.dq_max, planner.region, planner.config.hit)[0]
-                )
+                reach = self._reachable(pred, t_plan)
                 tally.n_reach += reach
-            tic, cpu = time.perf_counter(), time.process_time()
-            res = planner.plan(pred, state, self.target)
-            ms, cpu_ms = 1e3 * (time.perf_counter() - tic), 1e3 * (time.process_time() - cpu)
+            session.step(pred, session.commanded_state(t_plan))
+            res, ms = session.last, session.plan_ms
+            assert res is not None
             if first is None:  # a plan from the ready pose: the first, or the next after one that failed
                 attempts += 1
-                self._ready_plan(res, ms, cpu_ms, attempts)
+                self._ready_plan(res, ms, session.plan_cpu_ms, attempts)
                 if not res.ok:
                     last_fail = res
                     continue
@@ -270,9 +263,14 @@ class _PlanBench:
                 tally.replan_ms.append(ms)
                 reason = res.diagnostics.reason
                 tally.replan_reasons[reason] = tally.replan_reasons.get(reason, 0) + 1
-            if res.ok:
-                running = res
-        return first, running, last_fail
+        return first, session.running, last_fail
+
+    def _reachable(self, pred: Any, t_plan: float) -> bool:
+        """Whether the hitting region holds a candidate of `pred` for the arm at the ready pose."""
+        from planning.hit_point import candidates
+
+        spec, region, hit = self.spec, self.session.planner.region, self.session.planner.config.hit
+        return bool(candidates(pred, t_plan, spec.q_ready, spec.dq_max, region, hit)[0])
 
     def _ready_plan(self, res: Any, ms: float, cpu_ms: float, attempts: int) -> None:
         """Tally a plan from the ready pose: the ball's first (`attempts` 1), or a retry."""
@@ -307,7 +305,7 @@ class _PlanBench:
         from planning.racket import impact
         from prediction.physics import fly_until_table
 
-        tally, target, racket = self.tally, self.target, self.planner.config.racket
+        tally, target, racket = self.tally, self.target, self.session.planner.config.racket
         err, off = _aim(flight, running.diagnostics, target, impact, fly_until_table, racket)
         tally.aim_err.append(err if err is not None else math.inf)
         tally.offsets.append(off)
