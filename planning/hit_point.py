@@ -140,6 +140,64 @@ def hittable_window(
     return ok, "" if ok.any() else "the ball's predicted flight after its bounce is already past"
 
 
+@dataclass(frozen=True)
+class _Reachable:
+    """The predicted samples that could be hit: their indices in the prediction, ball centres [m], times
+    [s], and their region cells' joint-limit margins [rad], seeds and sampled configurations [rad]."""
+
+    idx: NDArray[np.intp]
+    pos: FloatArray
+    t: FloatArray
+    margin: FloatArray
+    seeds: FloatArray
+    sampled: FloatArray
+
+
+def _reachable(
+    prediction: BallPrediction, t_now: float, region: HittingRegion, c: HitPointConfig, bounced: bool
+) -> tuple[_Reachable | None, str]:
+    """The samples in the hittable window, at least `min_height_m` high, whose racket centre lies in
+    an occupied cell of the region; None and the reason when there are none."""
+    window, why = hittable_window(prediction, t_now + c.min_lead_s, bounced)
+    if not window.any():
+        return None, why
+    idx = np.flatnonzero(window & (prediction.samples[:, 2] >= c.min_height_m))
+    if idx.size == 0:
+        return None, "the ball stays below the lowest hitting height after its bounce"
+    pos = prediction.samples[idx]
+    racket = pos - np.array([CONTACT_OFFSET_M, 0.0, 0.0])
+    cells, inside = region.index(racket)
+    ci, cj, ck = cells.T
+    ok = inside & region.occupied[ci, cj, ck]
+    if not ok.any():
+        return None, "unreachable: the predicted trajectory after the bounce never enters the hitting region"
+    ci, cj, ck = ci[ok], cj[ok], ck[ok]
+    idx, pos, margin = idx[ok], pos[ok], region.margin[ci, cj, ck]
+    seeds, sampled = region.seeds[ci, cj, ck], region.sampled[ci, cj, ck]
+    return _Reachable(idx, pos, prediction.times[idx], margin, seeds, sampled), ""
+
+
+def _score_terms(
+    prediction: BallPrediction, r: _Reachable, t_now: float, q_now: FloatArray, dq_max: FloatArray,
+    c: HitPointConfig,
+) -> tuple[dict[str, FloatArray], FloatArray, FloatArray]:  # fmt: skip
+    """Each sample's score terms (the module docstring), its time slack [s] and its predicted position
+    standard deviation [m]."""
+    reach = np.max(np.abs(r.seeds - q_now) / dq_max, axis=1) + c.accel_time_s
+    slack = (r.t - t_now) - reach
+    cov = prediction.cov
+    sigma = np.sqrt(
+        np.maximum(np.trace(cov[0:3, 0:3]) + (r.t - prediction.t) ** 2 * np.trace(cov[3:6, 3:6]), 0) / 3
+    )
+    terms = {
+        "time": np.clip(slack / c.slack_scale_s, -1.0, 1.0),
+        "margin": np.clip(r.margin / c.margin_scale_rad, 0.0, 1.0),
+        "height": -np.abs(r.pos[:, 2] - c.preferred_height_m) / c.height_scale_m,
+        "uncertainty": -sigma / c.sigma_scale_m,
+    }
+    return terms, slack, sigma
+
+
 def candidates(
     prediction: BallPrediction, t_now: float, q_now: FloatArray, dq_max: FloatArray, region: HittingRegion,
     config: HitPointConfig | None = None, bounced: bool = False,
@@ -147,36 +205,11 @@ def candidates(
     """Scored hit candidates, best first, and a reason when there are none (see the module docstring;
     `bounced` as for `hittable_window`)."""
     c = config or HitPointConfig()
-    window, why = hittable_window(prediction, t_now + c.min_lead_s, bounced)
-    if not window.any():
+    r, why = _reachable(prediction, t_now, region, c, bounced)
+    if r is None:
         return [], why
-    idx = np.flatnonzero(window & (prediction.samples[:, 2] >= c.min_height_m))
-    if idx.size == 0:
-        return [], "the ball stays below the lowest hitting height after its bounce"
-    pos = prediction.samples[idx]
-    racket = pos - np.array([CONTACT_OFFSET_M, 0.0, 0.0])
-    cells, inside = region.index(racket)
-    ci, cj, ck = cells.T
-    ok = inside & region.occupied[ci, cj, ck]
-    if not ok.any():
-        return [], "unreachable: the predicted trajectory after the bounce never enters the hitting region"
-    ci, cj, ck = ci[ok], cj[ok], ck[ok]
-    idx, pos, margin = idx[ok], pos[ok], region.margin[ci, cj, ck]
-    seeds, sampled = region.seeds[ci, cj, ck], region.sampled[ci, cj, ck]
-    refined = np.any(seeds != sampled, axis=1)
-    t = prediction.times[idx]
-    reach = np.max(np.abs(seeds - q_now) / dq_max, axis=1) + c.accel_time_s
-    slack = (t - t_now) - reach
-    cov = prediction.cov
-    sigma = np.sqrt(
-        np.maximum(np.trace(cov[0:3, 0:3]) + (t - prediction.t) ** 2 * np.trace(cov[3:6, 3:6]), 0) / 3
-    )
-    terms = {
-        "time": np.clip(slack / c.slack_scale_s, -1.0, 1.0),
-        "margin": np.clip(margin / c.margin_scale_rad, 0.0, 1.0),
-        "height": -np.abs(pos[:, 2] - c.preferred_height_m) / c.height_scale_m,
-        "uncertainty": -sigma / c.sigma_scale_m,
-    }
+    refined = np.any(r.seeds != r.sampled, axis=1)
+    terms, slack, sigma = _score_terms(prediction, r, t_now, q_now, dq_max, c)
     score = (
         c.weight_time * terms["time"]
         + c.weight_margin * terms["margin"]
@@ -184,21 +217,21 @@ def candidates(
         + c.weight_uncertainty * terms["uncertainty"]
     )
     out: list[HitCandidate] = []
-    times = t.tolist()
+    times = r.t.tolist()
     for k in np.argsort(-score).tolist():
         if any(abs(times[k] - h.t) < c.spacing_s for h in out):
             continue
         out.append(
             HitCandidate(
-                t=float(t[k]),
-                ball_pos=pos[k].copy(),
-                ball_vel=prediction.sample_vel[idx[k]].copy(),
-                seed=seeds[k].copy(),
+                t=float(r.t[k]),
+                ball_pos=r.pos[k].copy(),
+                ball_vel=prediction.sample_vel[r.idx[k]].copy(),
+                seed=r.seeds[k].copy(),
                 score=float(score[k]),
                 terms={name: float(v[k]) for name, v in terms.items()},
                 slack_s=float(slack[k]),
                 sigma_m=float(sigma[k]),
-                alt_seed=sampled[k].copy() if refined[k] else None,
+                alt_seed=r.sampled[k].copy() if refined[k] else None,
             )
         )
         if len(out) >= c.max_candidates:
