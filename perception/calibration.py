@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -158,56 +158,65 @@ def _read(path: Path) -> NDArray[np.uint8]:
     return np.asarray(img, np.uint8)
 
 
-def calibrate_pair(
+@dataclass
+class _Views:
+    """The views with the board found in both images: per view the board's points and each camera's
+    corners, the names of the pairs used and of the images skipped (and why), and the image size."""
+
+    objs: list[NDArray[np.float32]] = field(default_factory=list)
+    pts_l: list[NDArray[np.float32]] = field(default_factory=list)
+    pts_r: list[NDArray[np.float32]] = field(default_factory=list)
+    used: list[tuple[str, str]] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    size: tuple[int, int] | None = None
+
+    def check_size(self, img: NDArray[np.uint8], name: str) -> None:
+        """Take the first image's size; `InputError` for a later image of another size."""
+        s = img.shape[1::-1]
+        if self.size is None:
+            self.size = s
+        elif s != self.size:
+            w, h = self.size
+            raise InputError(f"{name}: image size {s[0]}x{s[1]} differs from the first image's {w}x{h}")
+
+
+def _find_boards(
     left: Sequence[NDArray[np.uint8]],
     right: Sequence[NDArray[np.uint8]],
+    names: Sequence[tuple[str, str]],
     cols: int,
     rows: int,
     square_m: float,
-    names: Sequence[tuple[str, str]] | None = None,
-    trigger_hz: float = 200.0,
-) -> CalibrationResult:
-    """Calibrate a stereo pair from synchronised checkerboard views (lists of BGR or grey images).
-
-    Raises:
-        InputError: images of different sizes, or fewer than `MIN_VIEWS` pairs with the board found in both
-            (the message lists the images where it was not found).
-    """
-    if len(left) != len(right):
-        raise InputError(f"calibration: {len(left)} left images but {len(right)} right images")
-    if not (math.isfinite(square_m) and square_m > 0):
-        raise InputError(f"--square {square_m}: the square size must be a finite number > 0 [m]")
-    names = list(names) if names is not None else [(f"left[{i}]", f"right[{i}]") for i in range(len(left))]
+) -> _Views:
+    """The board's corners in each image pair (a pair is skipped where either image lacks the board);
+    `InputError` for images of different sizes or fewer than `MIN_VIEWS` pairs with the board."""
     obj = board_points(cols, rows, square_m)
-    objs: list[NDArray[np.float32]] = []
-    pts_l: list[NDArray[np.float32]] = []
-    pts_r: list[NDArray[np.float32]] = []
-    used: list[tuple[str, str]] = []
-    skipped: list[str] = []
-    size = None
+    views = _Views()
     for (img_l, img_r), (nl, nr) in zip(zip(left, right, strict=True), names, strict=True):
         for img, n in ((img_l, nl), (img_r, nr)):
-            s = img.shape[1::-1]
-            if size is None:
-                size = s
-            elif s != size:
-                raise InputError(
-                    f"{n}: image size {s[0]}x{s[1]} differs from the first image's {size[0]}x{size[1]}"
-                )
+            views.check_size(img, n)
         cl, cr = find_corners(img_l, cols, rows), find_corners(img_r, cols, rows)
         missing = [n for c, n in ((cl, nl), (cr, nr)) if c is None]
         if cl is None or cr is None:
-            skipped.extend(f"{n}: no {cols}x{rows} board found" for n in missing)
+            views.skipped.extend(f"{n}: no {cols}x{rows} board found" for n in missing)
             continue
-        objs.append(obj)
-        pts_l.append(cl)
-        pts_r.append(cr)
-        used.append((nl, nr))
-    if len(used) < MIN_VIEWS:
-        why = "; ".join(skipped) or "no images"
+        views.objs.append(obj)
+        views.pts_l.append(cl)
+        views.pts_r.append(cr)
+        views.used.append((nl, nr))
+    if len(views.used) < MIN_VIEWS:
+        why = "; ".join(views.skipped) or "no images"
         raise InputError(
-            f"calibration: the board was found in {len(used)} image pairs, need >= {MIN_VIEWS} ({why})"
+            f"calibration: the board was found in {len(views.used)} image pairs, need >= {MIN_VIEWS} ({why})"
         )
+    return views
+
+
+def _stereo_rig(views: _Views, trigger_hz: float) -> tuple[Rig, dict[str, float], Sequence[object]]:
+    """Each camera's intrinsics (`cv2.calibrateCamera`), then the right camera's pose relative to the
+    left with those held (`cv2.stereoCalibrate`): the rig, the RMS errors [px] and the left camera's
+    board rotations."""
+    objs, pts_l, pts_r, size = views.objs, views.pts_l, views.pts_r, views.size
     assert size is not None
     # k3 stays 0: with a few views it trades off against k1, k2 and drifts (k1 k2 p1 p2 suit most lenses)
     flags = cv2.CALIB_FIX_K3
@@ -231,9 +240,33 @@ def calibrate_pair(
         ),
     )
     rig = Rig(cameras=cams, pairs=(("left", "right"),), trigger_hz=trigger_hz)
-    rms = {"left": float(rms_l), "right": float(rms_r), "stereo": float(rms_s)}
+    return rig, {"left": float(rms_l), "right": float(rms_r), "stereo": float(rms_s)}, rvecs
+
+
+def calibrate_pair(
+    left: Sequence[NDArray[np.uint8]],
+    right: Sequence[NDArray[np.uint8]],
+    cols: int,
+    rows: int,
+    square_m: float,
+    names: Sequence[tuple[str, str]] | None = None,
+    trigger_hz: float = 200.0,
+) -> CalibrationResult:
+    """Calibrate a stereo pair from synchronised checkerboard views (lists of BGR or grey images).
+
+    Raises:
+        InputError: images of different sizes, or fewer than `MIN_VIEWS` pairs with the board found in both
+            (the message lists the images where it was not found).
+    """
+    if len(left) != len(right):
+        raise InputError(f"calibration: {len(left)} left images but {len(right)} right images")
+    if not (math.isfinite(square_m) and square_m > 0):
+        raise InputError(f"--square {square_m}: the square size must be a finite number > 0 [m]")
+    names = list(names) if names is not None else [(f"left[{i}]", f"right[{i}]") for i in range(len(left))]
+    views = _find_boards(left, right, names, cols, rows, square_m)
+    rig, rms, rvecs = _stereo_rig(views, trigger_hz)
     # the left camera's view of the boards: the right one sees the same boards, turned by the fixed R
-    return CalibrationResult(rig, rms, tuple(used), tuple(skipped), tilt_spread_deg(rvecs))
+    return CalibrationResult(rig, rms, tuple(views.used), tuple(views.skipped), tilt_spread_deg(rvecs))
 
 
 def _f64(a: object) -> FloatArray:
