@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -212,6 +213,8 @@ class BallDetector:
     def _detect_roi(
         self, img: Image, x0: int, y0: int, x1: int, y1: int, predicted: tuple[float, float] | None
     ) -> list[Detection]:
+        """The balls among the blobs of the ROI [x0, x1) x [y0, y1) [px] (steps 2 to 4 of the module
+        docstring)."""
         cfg = self.config
         roi = img[y0:y1, x0:x1]
         mask = cv2.inRange(cv2.cvtColor(roi, cv2.COLOR_BGR2HSV), self._low, self._high)
@@ -221,68 +224,77 @@ class BallDetector:
         h, w = img.shape[:2]
         out = []
         for c in contours:
-            area = cv2.contourArea(c) + 0.5 * len(c)  # pixel area, not the polygon through pixel centres
-            if area < math.pi * cfg.min_radius_px**2 * 0.5:
-                continue
-            pts = c.reshape(-1, 2) + (x0, y0)
-            on_border = (pts[:, 0] <= 0) | (pts[:, 1] <= 0) | (pts[:, 0] >= w - 1) | (pts[:, 1] >= h - 1)
-            cut_by_roi = bool(
-                np.any(pts[:, 0] <= x0)
-                and x0 > 0
-                or np.any(pts[:, 1] <= y0)
-                and y0 > 0
-                or np.any(pts[:, 0] >= x1 - 1)
-                and x1 < w
-                or np.any(pts[:, 1] >= y1 - 1)
-                and y1 < h
-            )
-            if cut_by_roi:
-                log.debug("%s: blob at (%.1f, %.1f) rejected: cut by the ROI", self.name, *pts.mean(axis=0))
-                continue
-            partial = bool(on_border.any())
-            arc = pts[~on_border] if partial else pts
-            if len(arc) < 5:
-                log.debug(
-                    "%s: blob at (%.1f, %.1f) rejected: too few contour points", self.name, *pts.mean(axis=0)
-                )
-                continue
-            if partial:
-                # a cut ball: a circle through the arc off the border (an ellipse is ill-posed on a short arc)
-                cu, cv_, rad = _fit_circle(arc.astype(np.float64))
-                minor = major = rad + 0.5
-            else:
-                (cu, cv_), (a1, a2), _ = cv2.fitEllipse(arc.astype(np.float32))
-                minor, major = sorted((a1 / 2 + 0.5, a2 / 2 + 0.5))
-            reason = None
-            if not (np.isfinite(cu) and np.isfinite(cv_) and np.isfinite(minor)):
-                reason = "shape fit failed"
-            elif minor < cfg.min_radius_px:
-                reason = f"radius {minor:.1f} px < {cfg.min_radius_px}"
-            elif minor > cfg.max_radius_px:
-                reason = f"radius {minor:.1f} px > {cfg.max_radius_px}"
-            elif major / minor > cfg.max_elongation:
-                reason = f"elongation {major / minor:.1f} > {cfg.max_elongation}"
-            fill = area / (math.pi * minor * major)
-            if reason is None and not partial and fill < cfg.min_fill:
-                reason = f"fill {fill:.2f} < {cfg.min_fill}"
-            if reason is None and partial and fill < 0.4:
-                reason = f"only {100 * fill:.0f} % of the ball in the frame"
-            if reason is not None:
-                log.debug("%s: blob at (%.1f, %.1f) rejected: %s", self.name, *pts.mean(axis=0), reason)
-                continue
-            if not partial:
-                # the area centroid is less noisy than the ellipse centre on a few-pixel blob
-                m = cv2.moments(c)
-                if m["m00"] > 0:
-                    cu, cv_ = x0 + m["m10"] / m["m00"], y0 + m["m01"] / m["m00"]
-            score = min(1.0, fill) if not partial else 0.5
-            if predicted is not None:
-                d = math.hypot(cu - predicted[0], cv_ - predicted[1])
-                score *= math.exp(-0.5 * (d / cfg.proximity_px) ** 2)
-            out.append(
-                Detection(float(cu), float(cv_), float(minor), float(major / minor), float(score), partial)
-            )
+            d = self._blob(c, (x0, y0, x1, y1), (w, h), predicted)
+            if d is not None:
+                out.append(d)
         return out
+
+    def _blob(
+        self,
+        c: cv2.typing.MatLike,
+        box: tuple[int, int, int, int],
+        size: tuple[int, int],
+        predicted: tuple[float, float] | None,
+    ) -> Detection | None:
+        """The ball that contour `c` of the ROI `box` (x0, y0, x1, y1) [px] outlines in an image of
+        `size` (w, h) [px], or None (the reason logged at debug level): too small, cut by the ROI, or
+        of the wrong shape (`_rejection`)."""
+        cfg = self.config
+        x0, y0, x1, y1 = box
+        w, h = size
+        area = cv2.contourArea(c) + 0.5 * len(c)  # pixel area, not the polygon through pixel centres
+        if area < math.pi * cfg.min_radius_px**2 * 0.5:
+            return None
+        pts = c.reshape(-1, 2) + (x0, y0)
+        on_border = (pts[:, 0] <= 0) | (pts[:, 1] <= 0) | (pts[:, 0] >= w - 1) | (pts[:, 1] >= h - 1)
+        if _cut_by_roi(pts, box, size):
+            log.debug("%s: blob at (%.1f, %.1f) rejected: cut by the ROI", self.name, *pts.mean(axis=0))
+            return None
+        partial = bool(on_border.any())
+        arc = pts[~on_border] if partial else pts
+        if len(arc) < 5:
+            log.debug(
+                "%s: blob at (%.1f, %.1f) rejected: too few contour points", self.name, *pts.mean(axis=0)
+            )
+            return None
+        cu, cv_, minor, major = _fit_shape(arc, partial)
+        fill = area / (math.pi * minor * major)
+        reason = self._rejection(cu, cv_, minor, major, fill, partial)
+        if reason is not None:
+            log.debug("%s: blob at (%.1f, %.1f) rejected: %s", self.name, *pts.mean(axis=0), reason)
+            return None
+        if not partial:
+            # the area centroid is less noisy than the ellipse centre on a few-pixel blob
+            m = cv2.moments(c)
+            if m["m00"] > 0:
+                cu, cv_ = x0 + m["m10"] / m["m00"], y0 + m["m01"] / m["m00"]
+        score = min(1.0, fill) if not partial else 0.5
+        if predicted is not None:
+            d = math.hypot(cu - predicted[0], cv_ - predicted[1])
+            score *= math.exp(-0.5 * (d / cfg.proximity_px) ** 2)
+        return Detection(float(cu), float(cv_), float(minor), float(major / minor), float(score), partial)
+
+    def _rejection(
+        self, cu: float, cv_: float, minor: float, major: float, fill: float, partial: bool
+    ) -> str | None:
+        """Why a fitted blob (centre [px], semi-axes [px], fill [-]) is not a ball, or None: a failed fit,
+        a radius out of range, too elongated, or too little of it filled (or in the frame, when cut by
+        the image border)."""
+        cfg = self.config
+        reason = None
+        if not (np.isfinite(cu) and np.isfinite(cv_) and np.isfinite(minor)):
+            reason = "shape fit failed"
+        elif minor < cfg.min_radius_px:
+            reason = f"radius {minor:.1f} px < {cfg.min_radius_px}"
+        elif minor > cfg.max_radius_px:
+            reason = f"radius {minor:.1f} px > {cfg.max_radius_px}"
+        elif major / minor > cfg.max_elongation:
+            reason = f"elongation {major / minor:.1f} > {cfg.max_elongation}"
+        if reason is None and not partial and fill < cfg.min_fill:
+            reason = f"fill {fill:.2f} < {cfg.min_fill}"
+        if reason is None and partial and fill < 0.4:
+            reason = f"only {100 * fill:.0f} % of the ball in the frame"
+        return reason
 
     def _update_background(self, img: Image, ball: Detection | None) -> None:
         cfg = self.config
@@ -295,6 +307,35 @@ class BallDetector:
             cv2.circle(keep, (int(round(ball.u)), int(round(ball.v))), r, 0, -1)
         cv2.accumulateWeighted(img, self._background, cfg.background_alpha, mask=keep)
         self._refresh_background()
+
+
+def _cut_by_roi(pts: NDArray[Any], box: tuple[int, int, int, int], size: tuple[int, int]) -> bool:
+    """Whether contour points `pts` [px] touch an edge of the ROI `box` (x0, y0, x1, y1) that is not
+    the image's border (the image `size` (w, h)): the blob may go on outside the ROI."""
+    x0, y0, x1, y1 = box
+    w, h = size
+    return bool(
+        np.any(pts[:, 0] <= x0)
+        and x0 > 0
+        or np.any(pts[:, 1] <= y0)
+        and y0 > 0
+        or np.any(pts[:, 0] >= x1 - 1)
+        and x1 < w
+        or np.any(pts[:, 1] >= y1 - 1)
+        and y1 < h
+    )
+
+
+def _fit_shape(arc: NDArray[Any], partial: bool) -> tuple[float, float, float, float]:
+    """Centre (u, v) [px] and minor and major semi-axes [px] of a blob's contour points `arc`: an
+    ellipse (`cv2.fitEllipse`), or for a ball cut by the image border (`partial`, `arc` the points off
+    the border) a circle (an ellipse is ill-posed on a short arc)."""
+    if partial:
+        cu, cv_, rad = _fit_circle(arc.astype(np.float64))
+        return cu, cv_, rad + 0.5, rad + 0.5
+    (cu, cv_), (a1, a2), _ = cv2.fitEllipse(arc.astype(np.float32))
+    minor, major = sorted((a1 / 2 + 0.5, a2 / 2 + 0.5))
+    return cu, cv_, minor, major
 
 
 def _fit_circle(pts: NDArray[np.float64]) -> tuple[float, float, float]:
