@@ -29,7 +29,7 @@ def main() -> None:
     by_fault: dict[str, list[tuple[float, float, float, float]]] = {}
     for r in runs:
         for name, level in (r.get("faults") or {}).items():
-            if name != "injected" and level:
+            if name != "injected" and isinstance(level, (int, float)) and level:  # restart: a node
                 lo, hi = r["return_rate_ci95"]
                 by_fault.setdefault(name, []).append((level, r["return_rate"], lo, hi))
     fig, axes = plt.subplots(1, len(by_fault), figsize=(3.2 * len(by_fault), 3.2), sharey=True, squeeze=False)

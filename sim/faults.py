@@ -15,13 +15,16 @@
   predictions, arm states, commands: `ttbot.transport.LOSSY`) is lost with probability P, by the
   publishing node's own bus (`ttbot.transport.LossModel`); a node whose input of a frame is lost goes
   on without it (the predictor without that observation, the planner on the arm's previous state, the
-  arm on its last command), and in lockstep the simulator does not wait for a frame it lost.
+  arm on its last command), and in lockstep the simulator does not wait for a frame it lost;
+- `restart=NODE` (perception, predictor or planner): once per trial, at a time drawn in
+  [`BLIND_START_S`] of the ball's approach, the node is stopped with its Zenoh session closed (all
+  it knew is gone) and a new one is started in its place (lockstep, node threads: the world waits
+  for the new node to announce itself, so the fault costs the node its state, not ball time).
 
 Each draw comes from the trial's own generator (`Faults.rng`), so a seed gives the same faults, and the
 same trials, on every run (message loss: a hash of the run's seed, the key, the trial and the frame, so
 that every process draws alike). What was injected is counted per trial (`FaultCounts`; the messages
-lost, per key, in the run's message counts). A node killed and restarted during a trial is not
-simulated yet.
+lost, per key, in the run's message counts).
 """
 
 from __future__ import annotations
@@ -46,7 +49,7 @@ _NAMES = {
     "torque_noise": "torque_noise",
     "loss": "loss",
 }
-NOT_YET = ("restart",)  # the issue's faults this module does not simulate yet
+RESTARTABLE = ("perception", "predictor", "planner")  # the nodes `restart=NODE` may name
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,6 +63,7 @@ class Faults:
         delay_ms: the largest extra perception latency, drawn uniformly per frame [ms].
         torque_noise: standard deviation of the torque disturbance, as a share of each limit [-].
         loss: probability that a network message of the rig or the arm is lost [-].
+        restart: the node stopped and started again once per trial ("" = none).
     """
 
     frame_drop: float = 0.0
@@ -68,6 +72,7 @@ class Faults:
     delay_ms: float = 0.0
     torque_noise: float = 0.0
     loss: float = 0.0
+    restart: str = ""
 
     def __post_init__(self) -> None:
         check_range(self, "frame_drop", 0.0, 1.0)
@@ -76,21 +81,24 @@ class Faults:
         check_range(self, "delay_ms", 0.0, 500.0)
         check_range(self, "torque_noise", 0.0, 1.0)
         check_range(self, "loss", 0.0, 0.5)
+        if self.restart not in ("", *RESTARTABLE):
+            raise ConfigError(f"Faults.restart = {self.restart!r}: a node, one of {', '.join(RESTARTABLE)}")
 
     @staticmethod
     def parse(items: Sequence[str]) -> Faults:
         """Faults from `--fault NAME=VALUE` items (names: frame_drop, blind, outliers, delay,
         torque_noise, loss); a bad item is a ConfigError naming it and what is allowed."""
-        values: dict[str, float] = {}
+        values: dict[str, float | str] = {}
         for item in items:
             name, sep, text = item.partition("=")
-            if name in NOT_YET:
-                raise ConfigError(
-                    f"--fault {item}: {name!r} is not simulated yet; faults: {', '.join(_NAMES)}"
-                )
+            if name == "restart" and sep:
+                if text not in RESTARTABLE:
+                    raise ConfigError(f"--fault {item}: restart a node, one of {', '.join(RESTARTABLE)}")
+                values["restart"] = text
+                continue
             if not sep or name not in _NAMES:
                 raise ConfigError(
-                    f"--fault {item!r}: expected NAME=VALUE with NAME one of {', '.join(_NAMES)}"
+                    f"--fault {item!r}: expected NAME=VALUE with NAME one of {', '.join(_NAMES)}, restart"
                 )
             try:
                 value = float(text)
@@ -99,16 +107,17 @@ class Faults:
             if not math.isfinite(value):
                 raise ConfigError(f"--fault {item}: the value must be finite")
             values[_NAMES[name]] = value
-        return Faults(**values)
+        return Faults(**values)  # type: ignore[arg-type]
 
     @property
     def any(self) -> bool:
         """Whether any fault is injected."""
         return any(getattr(self, f.name) for f in fields(self))
 
-    def as_dict(self) -> dict[str, float]:
-        """The faults by their `--fault` names (a JSON-ready copy)."""
-        return {name: getattr(self, attr) for name, attr in _NAMES.items()}
+    def as_dict(self) -> dict[str, float | str]:
+        """The faults by their `--fault` names (a JSON-ready copy; `restart`, a node's name, when set)."""
+        levels: dict[str, float | str] = {name: getattr(self, attr) for name, attr in _NAMES.items()}
+        return {**levels, "restart": self.restart} if self.restart else levels
 
 
 @dataclass
@@ -116,7 +125,8 @@ class FaultCounts:
     """What one trial's faults injected: camera images lost (`frame_drop`), images a blind camera did
     not see, false balls shown, frames whose perception was delayed, motor steps disturbed, and (`loss`)
     the simulator's frame sets lost on their way to perception and the planner's commands lost on their
-    way to the arm [-] (every key's losses: the run's message counts, `lost_by_fault`)."""
+    way to the arm [-] (every key's losses: the run's message counts, `lost_by_fault`), and the nodes
+    restarted (`restart`)."""
 
     frames_dropped: int = 0
     blind_frames: int = 0
@@ -125,6 +135,7 @@ class FaultCounts:
     torque_steps: int = 0
     frames_lost: int = 0
     commands_lost: int = 0
+    restarts: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -138,6 +149,7 @@ class TrialFaults:
     rng: np.random.Generator
     blind_camera: str = ""
     blind_window_s: tuple[float, float] = (math.inf, math.inf)
+    restart_t: float = math.inf  # when `faults.restart`'s node is restarted [s] of the trial
     counts: FaultCounts = field(default_factory=FaultCounts)
 
     @staticmethod
@@ -149,6 +161,8 @@ class TrialFaults:
             tf.blind_camera = cameras[int(rng.integers(len(cameras)))]
             start = float(rng.uniform(*BLIND_START_S))
             tf.blind_window_s = (start, start + faults.blind_s)
+        if faults.restart:
+            tf.restart_t = float(np.random.default_rng([seed, 31]).uniform(*BLIND_START_S))
         return tf
 
     def lost(self, camera: str, t: float) -> bool:

@@ -34,7 +34,7 @@ def test_faults_parse_from_their_command_line_names():
         ("frame_drop=lots", "not a number"),
         ("frame_drop=inf", "finite"),
         ("frame_drop=1.5", "frame_drop"),
-        ("restart=predictor", "not simulated yet"),
+        ("restart=referee", "restart a node"),
         ("loss=0.9", "loss"),
     ],
 )
@@ -130,3 +130,16 @@ def test_trials_with_message_loss_end_every_trial_the_same_way_twice():
     assert per_key["tt/ack/planner"]["lost_by_fault"] == 0  # the lockstep hand-overs are never lost
     injected = summary["faults"]["injected"]
     assert injected["frames_lost"] == per_key["tt/camera/frames"]["lost_by_fault"]
+
+
+@pytest.mark.parametrize("node", ["predictor", "planner"])
+def test_a_node_restarted_in_every_trial_loses_its_state_but_no_trial(node):
+    """`restart=NODE` stops the node (its session closed) once per trial and starts a new one in its
+    place: every trial completes, each counts its restart, and the message accounting still balances
+    (the new node counts on where the old one stopped)."""
+    config = TrialsConfig(n=2, seed=4, camera_mode="projected", faults=Faults.parse([f"restart={node}"]))
+    run = run_trials(config, progress=False)
+    assert len(run.records) == 2 and all(r.faults["restarts"] == 1 for r in run.records)
+    assert run.summary["messages"]["lost"] == 0 and run.summary["faults"]["restart"] == node
+    with pytest.raises(ConfigError, match="restart"):
+        TrialsConfig(processes=True, faults=Faults(restart=node))

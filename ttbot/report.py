@@ -60,7 +60,11 @@ def print_table(s: dict[str, Any]) -> None:
         ("trials per second", _fmt(s["trials_per_s"])),
     ]
     if f := s.get("faults"):
-        set_ = ", ".join(f"{k}={v:g}" for k, v in f.items() if k != "injected" and v)
+        set_ = ", ".join(
+            f"{k}={v:g}" if not isinstance(v, str) else f"{k}={v}"
+            for k, v in f.items()
+            if k != "injected" and v
+        )
         did = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in f["injected"].items() if v)
         rows.append(("faults", f"{set_}: {did or 'nothing injected'}"))
     if rt := s.get("realtime"):

@@ -307,6 +307,7 @@ class Bus:
     frame: tuple[int, int] = (0, 0)  # (trial, seq) of the frame being handled: what `loss` draws from
     counts: dict[str, Counts] = field(default_factory=dict)
     _subs: list[tuple[str, Counts]] = field(default_factory=list)
+    _reuse: list[tuple[str, Counts]] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
     def __post_init__(self) -> None:
@@ -329,9 +330,19 @@ class Bus:
         with self._lock:
             if not subscriber:
                 return self.counts.setdefault(key, Counts())
-            mine = Counts(subscribers=0 if keep_latest else 1)
+            kind = 0 if keep_latest else 1
+            found = [i for i, (k, c) in enumerate(self._reuse) if k == key and c.subscribers == kind]
+            mine = self._reuse.pop(found[0])[1] if found else Counts(subscribers=kind)
             self._subs.append((key, mine))
             return mine
+
+    def carry_counts(self, old: Bus) -> None:
+        """Count on in `old`'s counts: a node started in the place of `old`'s (the `restart` fault) is
+        one node to the message accounting, its new subscriptions adding to the old ones' receipts. Call
+        before the new node subscribes."""
+        with self._lock:
+            self.counts = old.counts
+            self._reuse = list(old._subs)
 
     def publisher(self, name: str) -> Publisher:
         return Publisher(self, name)

@@ -75,6 +75,13 @@ class TrialsConfig(NodeSettings):
             "no delay fault with --realtime (the compute's own latency is real there)",
             self.faults.as_dict(),
         )
+        check(
+            not (self.faults.restart and (self.realtime or self.processes)),
+            self,
+            "faults",
+            "restart with node threads in lockstep only (not simulated yet with --realtime or --processes)",
+            self.faults.as_dict(),
+        )
         check(self.workers >= 1, self, "workers", "at least 1", self.workers)
         check(self.image_every >= 1, self, "image_every", "at least 1", self.image_every)
         mode = self.camera_mode
@@ -204,6 +211,8 @@ def _play(
     failure, a node's death above all, that ended them early, or None). A `recorder`
     (`ttbot.recording`) gets each frame's truth and each trial's outcome."""
     t0 = time.perf_counter()
+    if config.faults.restart:
+        sim.restart_node = nodes.restart
     try:
         sim.wait_ready(NODE_NAMES, nodes.check)
         t0 = time.perf_counter()

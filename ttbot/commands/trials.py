@@ -74,7 +74,8 @@ def _add_world_options(p: argparse.ArgumentParser) -> None:
         "blind=S (one camera blind for S seconds of the approach), outliers=P (a false ball in place "
         "of the ball), delay=MS (extra perception latency up to MS, per frame; lockstep only), "
         "torque_noise=F (motor torques disturbed by F of their limits), loss=P (each network message of "
-        "the rig and the arm lost with probability P); see sim/faults.py",
+        "the rig and the arm lost with probability P), restart=NODE (perception, predictor or planner "
+        "stopped and started anew once per trial; node threads in lockstep); see sim/faults.py",
     )
     p.add_argument(
         "--realtime",

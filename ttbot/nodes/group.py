@@ -68,6 +68,8 @@ class NodeGroup:
         self.sessions: list[Any] = []
         self.buses: list[Bus] = []
         self._errors: list[tuple[str, BaseException]] = []
+        self._stops: dict[str, threading.Event] = {}  # each node thread's own stop
+        self._by_name: dict[str, tuple[threading.Thread, Bus, Any]] = {}
         connect = [f"tcp/127.0.0.1:{port}"] if port is not None else []
         try:
             if processes:
@@ -103,19 +105,43 @@ class NodeGroup:
                 pass
 
     def _start_threads(self, node_config: NodeConfig, connect: list[str]) -> None:
+        self._thread_config, self._connect = node_config, connect
         for name in NODE_NAMES:
-            session = open_session(self.zenoh_config or None, connect=connect)
-            self.sessions.append(session)
-            bus = Bus(session, prefix=node_config.prefix, loss=node_config.loss_model())
-            self.buses.append(bus)
-            node = make_node(name, bus, node_config)
-            th = threading.Thread(target=self._run, args=(node,), name=f"ttbot-{name}", daemon=True)
-            self.threads.append(th)
-            th.start()
+            self._start_thread(name)
 
-    def _run(self, node: Any) -> None:
+    def _start_thread(self, name: str, replacing: Bus | None = None) -> None:
+        """Start node `name` as a thread with a session of its own (in the place of the node whose bus
+        was `replacing`: its counts go on)."""
+        session = open_session(self.zenoh_config or None, connect=self._connect)
+        self.sessions.append(session)
+        bus = Bus(session, prefix=self._thread_config.prefix, loss=self._thread_config.loss_model())
+        if replacing is not None:
+            bus.carry_counts(replacing)
+        self.buses.append(bus)
+        stop = self._stops[name] = threading.Event()
+        node = make_node(name, bus, self._thread_config)
+        th = threading.Thread(target=self._run, args=(node, stop), name=f"ttbot-{name}", daemon=True)
+        self.threads.append(th)
+        self._by_name[name] = (th, bus, session)
+        th.start()
+
+    def restart(self, name: str) -> None:
+        """Stop node thread `name`, close its session (whatever it knew is gone) and start a new one in
+        its place (the `restart` fault); the caller waits for it to announce itself."""
+        th, bus, session = self._by_name[name]
+        self._stops[name].set()
+        th.join(timeout=5)
+        if th.is_alive():
+            raise NodeFailure(name, "did not stop to be restarted")
+        session.close()
+        self.threads.remove(th)
+        self.buses.remove(bus)
+        self.sessions.remove(session)
+        self._start_thread(name, replacing=bus)
+
+    def _run(self, node: Any, stop: threading.Event) -> None:
         try:
-            node.run(self.stop)
+            node.run(stop)
         except BaseException as exc:  # surfaced by check()
             self._errors.append((node.name, exc))
 
@@ -147,6 +173,8 @@ class NodeGroup:
                 p.kill()
                 p.wait()
         self.stop.set()
+        for stop in self._stops.values():
+            stop.set()
         for th in self.threads:
             th.join(timeout=5)
         parts += [bus.summary() for bus in self.buses]

@@ -27,7 +27,7 @@ from sim.ball import Ball
 from sim.trial import TrialWorld
 from ttbot.errors import TransportError
 from ttbot.messages import Ack, FrameSet, Heartbeat, PlanSummary, TrialInfo
-from ttbot.nodes.liveness import WAIT_SLICE_S, Liveness
+from ttbot.nodes.liveness import FAILED, WAIT_SLICE_S, Liveness, NodeFailure
 from ttbot.nodes.perception_node import encode_image
 from ttbot.transport import Bus, Queue
 
@@ -120,6 +120,7 @@ class SimNode:
             self.plan_monitor.stamp_arrivals()
         self._pred_acks_expected = 0  # the predictor's acks the bystander queue has had, all trials
         self.liveness: Liveness | None = None  # watching the nodes, once they are ready
+        self.restart_node: Callable[[str], None] | None = None  # the `restart` fault's (`NodeGroup.restart`)
 
     def wait_ready(self, nodes: tuple[str, ...], check: Callable[[], None] | None = None) -> None:
         """Wait until every named node has announced itself, then watch their heartbeats; `check()` (the
@@ -177,10 +178,13 @@ class SimNode:
         w = self.world
         w.reset(ball, seed)
         rec = TrialRecord(index=trial, ball=ball, target=target)
-        self.trial_pub.put(TrialInfo(t=w.t, trial=trial, target=target, seed=seed % 2**32))
+        info = TrialInfo(t=w.t, trial=trial, target=target, seed=seed % 2**32)
+        self.trial_pub.put(info)
         command_frame: list[tuple[int, float]] = []  # (frame seq, arrival wall time)
         seen_events = 0
         while not w.done:
+            if w.t >= w.faults.restart_t and not w.faults.counts.restarts:
+                self._restart(w.faults.faults.restart, info)
             self.bus.frame = (trial, w.seq + 1)  # the frame about to be triggered (message loss draws)
             self.state_pub.put(w.arm_state())
             fs, t_frame = self._frameset(trial)
@@ -201,6 +205,30 @@ class SimNode:
         self._settle(rec.frames - w.faults.counts.frames_lost)
         self._finish(rec, w, command_frame, self._lockstep_predictions(), self.plan_monitor.drain())
         return rec
+
+    def _restart(self, name: str, info: TrialInfo) -> None:
+        """The `restart` fault, between two frames: node `name` stopped and a new one started in its place
+        (`restart_node`); once it has announced itself it is told the trial again (what a new node of a
+        real system reads from a latched topic) and the trial goes on."""
+        if self.restart_node is None:
+            raise TransportError("the restart fault needs node threads to restart (`NodeGroup.restart`)")
+        self.restart_node(name)
+        end = time.monotonic() + self.timeout_s
+        while True:
+            hb = self.heartbeats.get(timeout=WAIT_SLICE_S)
+            if hb is not None and hb.status.startswith(FAILED):
+                raise NodeFailure(hb.node, hb.status)
+            if hb is not None and hb.node == name and hb.status == "ready":
+                break
+            if hb is not None and self.liveness is not None and hb.node in self.liveness.last_seen:
+                self.liveness.last_seen[hb.node] = time.monotonic()  # the others beat on meanwhile
+            if time.monotonic() > end:
+                raise TransportError(f"the restarted {name} did not start within {self.timeout_s} s")
+        time.sleep(0.2)  # its subscriptions reach this session's publishers
+        if self.liveness is not None:
+            self.liveness.last_seen[name] = time.monotonic()
+        self.trial_pub.put(info)
+        self.world.faults.counts.restarts += 1
 
     def _answer(self, fs: FrameSet, trial: int) -> JointTrajectory | None:
         """The lockstep hand-over of frame `fs`: the planner's answer to it and the command it sent, or
