@@ -35,10 +35,6 @@ class HitSession:
         running: the last plan with a trajectory, the one the arm executes (None before one).
         last: the last plan, with or without a trajectory (None before one).
         plan_ms, plan_cpu_ms: wall and process CPU time of the last plan [ms].
-        fresh_per_ball: `new_ball` makes a new planner (same config and region), so that no solver warm
-            start carries over and a ball plays the same whichever balls came before it (the loop);
-            False: it resets the same planner (`HitPlanner.reset`), as `ttbot bench plan` has always
-            done, which keeps the solvers' warm starts (its figures move a little without them).
     """
 
     def __init__(
@@ -48,24 +44,21 @@ class HitSession:
         *,
         region: HittingRegion | None = None,
         target: ArrayLike = (0.9, 0.0),
-        fresh_per_ball: bool = True,
     ) -> None:
         self.spec = spec
         self.planner = HitPlanner(spec, config, region=region)
         self.target = target
-        self.fresh_per_ball = fresh_per_ball
         self.running: PlanResult | None = None
         self.last: PlanResult | None = None
         self.plan_ms = self.plan_cpu_ms = math.nan
 
     def new_ball(self, target: ArrayLike | None = None) -> None:
         """Start the next ball (to `target`, or to the last one's target when None): nothing of the
-        last ball's plans, hit pose or bounce carries over."""
-        if self.fresh_per_ball:
-            p = self.planner
-            self.planner = HitPlanner(self.spec, p.config, region=p.region)
-        else:
-            self.planner.reset()
+        last ball's plans, hit pose or bounce carries over. The planner is made anew (same config and
+        region), so that no solver warm start carries over either and a ball plays the same whichever
+        balls came before it."""
+        p = self.planner
+        self.planner = HitPlanner(self.spec, p.config, region=p.region)
         self.running = self.last = None
         if target is not None:
             self.target = target

@@ -58,16 +58,15 @@ def test_contact_passed_at_the_running_plans_hit_time(session: HitSession) -> No
     assert not session.contact_passed(hit_t - 1e-3) and session.contact_passed(hit_t)
 
 
-@pytest.mark.parametrize("fresh", [True, False])
-def test_the_next_ball_forgets_the_last_ones_plan(fresh: bool) -> None:
+def test_the_next_ball_forgets_the_last_ones_plan() -> None:
     """`new_ball` forgets the running plan (the next ball is planned anew, from the ready pose), keeps
-    the target unless given one, and makes a new planner on the same region or resets the same one."""
-    session = HitSession(SPEC, target=TARGET, fresh_per_ball=fresh)
+    the target unless given one, and makes a new planner on the same region."""
+    session = HitSession(SPEC, target=TARGET)
     first = session.step(incoming(), session.commanded_state(0.0))
     planner = session.planner
     session.new_ball()
     assert session.running is None and session.last is None and session.target == TARGET
-    assert (session.planner is not planner) == fresh and session.planner.region is planner.region
+    assert session.planner is not planner and session.planner.region is planner.region
     assert session.planner.active is None
     again = session.step(incoming(), session.commanded_state(0.0))
     assert again is not None and again is not first

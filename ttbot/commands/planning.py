@@ -187,9 +187,7 @@ class _PlanBench:
         self.args, self.target = args, _target(args.target)
         self.spec = robots.load(args.robot)
         tic = time.perf_counter()
-        # the loop's session, its planner reset between balls rather than made anew (`fresh_per_ball`):
-        # the bench's figures as they have always been
-        self.session = HitSession(self.spec, target=self.target, fresh_per_ball=False)
+        self.session = HitSession(self.spec, target=self.target)  # the loop's, a new planner per ball
         self.setup_s = time.perf_counter() - tic
         self.rig = load_rig(args.rig)
         self.frame_dt, self.latency = 1.0 / self.rig.trigger_hz, LatencyModel().perception_s

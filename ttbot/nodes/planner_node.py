@@ -61,7 +61,7 @@ class PlannerNode(LockstepNode):
         return self.latest_predictions
 
     def new_trial(self, trial: int) -> None:
-        # a fresh planner (`HitSession.fresh_per_ball`): a trial plays the same whichever trials ran before
+        # a fresh planner (`HitSession.new_ball`): a trial plays the same whichever trials ran before
         # it in this process
         self.state = None
         if self.trials is None:  # free-running: the newest TrialInfo, if the simulator sends them
