@@ -114,6 +114,12 @@ class Faults:
         """Whether any fault is injected."""
         return any(getattr(self, f.name) for f in fields(self))
 
+    def items(self) -> list[str]:
+        """The faults set, as `--fault` items ("frame_drop=0.1", "restart=predictor"); [] for none."""
+        return [
+            f"{k}={v:g}" if not isinstance(v, str) else f"{k}={v}" for k, v in self.as_dict().items() if v
+        ]
+
     def as_dict(self) -> dict[str, float | str]:
         """The faults by their `--fault` names (a JSON-ready copy; `restart`, a node's name, when set)."""
         levels: dict[str, float | str] = {name: getattr(self, attr) for name, attr in _NAMES.items()}

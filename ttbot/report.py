@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from prediction.table import HALF_LENGTH_M, HALF_WIDTH_M
+from sim.faults import Faults
 from sim.referee import OUTCOMES
 from ttbot.nodes.sim_node import TrialRecord
 from ttbot.trial_stats import ON_TARGET_M
@@ -60,11 +61,7 @@ def print_table(s: dict[str, Any]) -> None:
         ("trials per second", _fmt(s["trials_per_s"])),
     ]
     if f := s.get("faults"):
-        set_ = ", ".join(
-            f"{k}={v:g}" if not isinstance(v, str) else f"{k}={v}"
-            for k, v in f.items()
-            if k != "injected" and v
-        )
+        set_ = ", ".join(Faults.parse([f"{k}={v}" for k, v in f.items() if k != "injected" and v]).items())
         did = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in f["injected"].items() if v)
         rows.append(("faults", f"{set_}: {did or 'nothing injected'}"))
     if rt := s.get("realtime"):

@@ -184,7 +184,7 @@ def _resolve(path: Path, key: str, value: Any) -> Any:
 
 def _show(value: Any) -> str:
     if isinstance(value, Faults):
-        return ",".join(f"{k}={v:g}" for k, v in value.as_dict().items() if v) or "none"
+        return ",".join(value.items()) or "none"
     return ",".join(f"{v:g}" for v in value) if isinstance(value, tuple) else str(value)
 
 
