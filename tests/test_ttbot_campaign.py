@@ -240,6 +240,27 @@ def test_a_campaign_started_again_plays_only_the_missing_trials(local_run, tmp_p
     ]
 
 
+def test_a_fault_campaign_writes_its_cells_and_plays_its_faults(tmp_path):
+    """Faults as the grid's axis with an output folder: each cell's file names its faults as `--fault`
+    items (a restart's node by name), and each cell injected its own."""
+    path = write(
+        tmp_path,
+        "n = 1\nseed = 4\n[base]\ncamera_mode = 'projected'\n"
+        "[grid]\nfaults = [['loss=0.1'], ['restart=predictor']]\n",
+    )
+    result = run_campaign(load_campaign(path), out=tmp_path / "out", workers=1, progress=False)
+    heads = [
+        json.loads(f.read_text().splitlines()[0])
+        for f in sorted((tmp_path / "out" / "trials").glob("*.jsonl"))
+    ]
+    assert sorted(h["cell"]["options"]["faults"] for h in heads) == [["loss=0.1"], ["restart=predictor"]]
+    injected = {c.cell.label: c.summary["faults"]["injected"] for c in result.cells}
+    assert (
+        injected["faults=loss=0.1"]["frames_lost"] > 0
+        and injected["faults=restart=predictor"]["restarts"] == 1
+    )
+
+
 def _descendants() -> set[int]:
     children: dict[int, list[int]] = {}
     for stat in Path("/proc").glob("[0-9]*/stat"):

@@ -16,6 +16,7 @@ from typing import IO, Any
 import numpy as np
 
 from sim.ball import Ball
+from sim.faults import Faults
 from ttbot.campaign.grid import Cell
 from ttbot.errors import InputError
 from ttbot.nodes.sim_node import RealtimeCounts, TrialRecord
@@ -121,7 +122,7 @@ class TrialStore:
     def _write(self, cell_id: str, entry: dict[str, Any]) -> None:
         if cell_id in self._files:
             f = self._files[cell_id]
-            f.write(json.dumps(entry) + "\n")
+            f.write(json.dumps(entry, default=_jsonable) + "\n")
             f.flush()
 
     def close(self) -> None:
@@ -133,3 +134,10 @@ class TrialStore:
 
 def _same_ball(a: Ball, b: Ball) -> bool:
     return all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("pos", "vel", "spin"))
+
+
+def _jsonable(value: Any) -> Any:
+    """A cell option JSON cannot write as it is: faults as their `--fault` items."""
+    if isinstance(value, Faults):
+        return value.items()
+    raise TypeError(f"a campaign line cannot hold {type(value).__name__}")
