@@ -6,10 +6,10 @@ into a `RealFlight`, an object with the fields `prediction.train.extract` reads 
 
 - obs_t / obs_xyz: the raw stamps and positions, what the predictor sees at run time (the stamps
   jitter by milliseconds, the filter has to live with it);
-- times: the evenly spaced frame times the stamps stand for (`identify.regular_times`), the time
+- times: the evenly spaced frame times the stamps stand for (`identify_data.regular_times`), the time
   axis of every "true" quantity below;
 - bounce_t / bounce_pos: the recorded first bounce. Parabolas (quadratic in time, per axis) are
-  fitted to `BOUNCE_FIT` samples on each side of the lowest sample (`identify.first_bounce_index`,
+  fitted to `BOUNCE_FIT` samples on each side of the lowest sample (`identify_data.first_bounce_index`,
   itself left out); the contact is where the two parabolas' heights meet between the samples next to
   it, and its centre the mean of the two parabolas there. The meeting point is used rather than the
   crossing of z = ball radius because the recorded table height is uncertain by millimetres per
@@ -70,7 +70,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from prediction import identify
+from prediction import identify, identify_data
 from prediction.physics import DEFAULT, PhysicsConfig, bounce, rollout
 from prediction.track_eval import RecordedTrack
 
@@ -299,7 +299,7 @@ def recorded_bounce(
 ) -> Bounce | None:
     """The first bounce of a track on frame times `times` (module doc), or None without one (or with
     fewer than 3 samples, of the `inliers` if given, on either side of its lowest sample)."""
-    j = identify.first_bounce_index(pos)
+    j = identify_data.first_bounce_index(pos)
     if j is None:
         return None
     ok = np.flatnonzero(np.ones(len(times), dtype=bool) if inliers is None else inliers)
@@ -338,9 +338,9 @@ def usable_end(pos: FloatArray, t: FloatArray | None = None) -> int:
         gap = np.flatnonzero(np.diff(t[:end]) > MAX_GAP_S)
         if gap.size:
             end = int(gap[0]) + 1
-    j = identify.first_bounce_index(pos[:end])
+    j = identify_data.first_bounce_index(pos[:end])
     if j is not None:
-        k = identify.first_bounce_index(pos[j + 2 : end])
+        k = identify_data.first_bounce_index(pos[j + 2 : end])
         if k is not None:
             end = j + 2 + k
     return end
@@ -364,7 +364,7 @@ def flight(
     t_obs, pos = t_obs[:end], pos[:end]
     if len(t_obs) < 2 * HALF_WINDOW + 1:
         return None
-    times = identify.regular_times(t_obs)
+    times = identify_data.regular_times(t_obs)
     if np.max(np.abs(times - t_obs)) > MAX_JITTER_S:  # the frame assignment failed (long drop-outs)
         times = t_obs.copy()
     idx = np.arange(len(times))

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from prediction import identify as idf
+from prediction import identify_bounce, identify_data, identify_flight
 from prediction import physics as ph
 from prediction.coefficients import PhysicsConfig
 from prediction.recorded import Event, consecutive, read_events
@@ -23,7 +24,7 @@ TRUE = replace(
     lift_slope=1.2,
     lift_max=0.25,
     spin_decay_per_s=0.1,
-    restitution_speeds_mps=idf.RESTITUTION_KNOTS_MPS,
+    restitution_speeds_mps=identify_bounce.RESTITUTION_KNOTS_MPS,
     restitution_values=(0.93, 0.93, 0.93),
     slip_gain=0.4,
     friction=0.25,
@@ -73,12 +74,12 @@ def test_a_linear_magnus_ball_is_found_linear():
     """Flights of a ball whose lift is linear in the spin (lift_max inf) give a lift curve that stays
     linear over the spin ratios played (within 5 % at S = 1)."""
     lin = replace(TRUE, lift_slope=0.3, lift_max=math.inf)
-    flights = idf.EventFlights.of(consecutive(_rallies(lin, 80, seed=4)))
-    c = idf.fit_flight(flights, [], PhysicsConfig())
+    flights = identify_data.EventFlights.of(consecutive(_rallies(lin, 80, seed=4)))
+    c = identify_flight.fit_flight(flights, [], PhysicsConfig())
     assert abs(c.magnus_gain(8.0, 400.0) / lin.k_magnus - 1) < 0.05
 
 
-def _tracks(cfg: PhysicsConfig, n: int, seed: int) -> list[idf.Segment]:
+def _tracks(cfg: PhysicsConfig, n: int, seed: int) -> list[identify_data.Segment]:
     """Free flights of `cfg` sampled at 150 Hz for 0.25 s, exact positions, their spin known."""
     rng = np.random.default_rng(seed)
     out = []
@@ -88,7 +89,7 @@ def _tracks(cfg: PhysicsConfig, n: int, seed: int) -> list[idf.Segment]:
             [1.2, rng.uniform(-0.3, 0.3), 0.3], [-rng.uniform(6, 10), rng.uniform(-0.5, 0.5), 1.0], spin,
             duration_s=0.25, cfg=replace(cfg, dt_s=1 / 150), bounces=False,
         )  # fmt: skip
-        out.append(idf.Segment(roll.times, roll.pos[0], spin, f"track {i}"))
+        out.append(identify_data.Segment(roll.times, roll.pos[0], spin, f"track {i}"))
     return out
 
 
@@ -106,14 +107,14 @@ def test_the_lag_check_finds_velocities_measured_after_the_event():
             )
             e = replace(e, vel=roll.vel[0, -1])
         late.append(e)
-    flights = idf.EventFlights.of(consecutive(late))
+    flights = identify_data.EventFlights.of(consecutive(late))
     tracks = _tracks(TRUE, 8, seed=9)
-    plain = idf.fit_flight(flights, tracks, PhysicsConfig())
-    cfg, lag = idf.fit_flight_and_lag(flights, tracks, PhysicsConfig())
+    plain = identify_flight.fit_flight(flights, tracks, PhysicsConfig())
+    cfg, lag = identify_flight.fit_flight_and_lag(flights, tracks, PhysicsConfig())
     assert abs(lag - lag_s) < 0.003
     assert abs(cfg.drag_coefficient - TRUE.drag_coefficient) < 0.03
     assert TRUE.drag_coefficient - plain.drag_coefficient > 0.1  # the lag, absorbed as too little drag
-    e = idf.landing_errors(idf.lagged(flights, cfg, lag), cfg)
+    e = identify_flight.landing_errors(identify_flight.lagged(flights, cfg, lag), cfg)
     assert np.nanmedian(e) < 0.01
 
 
@@ -122,10 +123,10 @@ def test_net_clearance_is_the_height_over_the_net_where_a_flight_crosses_it():
     it goes under; one with vz = 1.5 m/s goes over; a flight that stays on one half has no crossing."""
     pos = np.array([[1.5, 0.0, 0.19], [1.5, 0.0, 0.19], [-0.5, 0.0, 0.2]])
     vel = np.array([[-8.0, 0.0, 0.0], [-8.0, 0.0, 1.5], [-3.0, 0.0, 0.5]])
-    flights = idf.EventFlights(
+    flights = identify_data.EventFlights(
         pos, vel, np.zeros((3, 3)), np.array([[-1.0, 0.0, 0.02]] * 3), np.full(3, 0.3), ("a>b",) * 3
     )
-    c = idf.net_clearance(flights, TRUE)
+    c = identify_flight.net_clearance(flights, TRUE)
     assert c[0] < -0.05 and c[1] > 0.05 and np.isnan(c[2])
     # the first: no spin; drag makes it take longer to the net than in vacuum, so it falls further
     vacuum = 0.19 - 9.81 * (1.5 / 8) ** 2 / 2 - 0.1525 - 0.02
@@ -144,9 +145,9 @@ def test_track_segments_fit_the_initial_state_inside():
         cfg=replace(TRUE, dt_s=1 / 150),
     )
     t = roll.times + rng.uniform(-0.003, 0.003, roll.times.size)
-    seg = idf.track_segment(t, roll.pos[0], np.array([0.0, -200.0, 30.0]))
+    seg = identify_data.track_segment(t, roll.pos[0], np.array([0.0, -200.0, 30.0]))
     assert seg is not None
-    fit = idf._TrackFit([seg])
+    fit = identify_flight.TrackFit([seg])
     rms = lambda cfg: float(np.sqrt(np.mean(fit.residuals(cfg, 6)[0] ** 2)))  # noqa: E731
     assert rms(TRUE) < 1e-4
     assert rms(replace(TRUE, drag_coefficient=0.36)) > 5 * rms(TRUE)
@@ -157,7 +158,7 @@ def test_regular_times_undo_the_jitter_of_evenly_spaced_frames():
     rng = np.random.default_rng(2)
     k = np.delete(np.arange(60), 30)
     grid = 0.5 + k / 150.0
-    back = idf.regular_times(grid + rng.uniform(-0.003, 0.003, grid.size))
+    back = identify_data.regular_times(grid + rng.uniform(-0.003, 0.003, grid.size))
     assert np.max(np.abs(back - grid)) < 1e-3
 
 

@@ -40,7 +40,8 @@ def _sha(path: str) -> str:
 
 
 def _identify(args: argparse.Namespace) -> int:
-    from prediction.identify import identify, to_toml, track_segment
+    from prediction.identify import identify, to_toml
+    from prediction.identify_data import track_segment
     from prediction.recorded import read_events
     from prediction.track_eval import read_tracks
     from ttbot.errors import InputError

@@ -340,7 +340,8 @@ def _rig_timing(tracks) -> tuple[float, float]:  # type: ignore[no-untyped-def]
     """The tracks' frame rate [Hz] (rounded) and stamp jitter (robust standard deviation) [s]."""
     import numpy as np
 
-    from prediction.identify import regular_times, robust_std
+    from prediction.identify import robust_std
+    from prediction.identify_data import regular_times
 
     gaps, jit = [], []
     for t in tracks:
