@@ -21,7 +21,7 @@ spin; a launcher rig measures it before).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -282,3 +282,23 @@ def summary(
         for i, ph in enumerate(PHASES)
     }
     return out
+
+
+def track_metric(
+    tracks: Sequence[RecordedTrack], config: PredictorConfig | None = None
+) -> Callable[[DualLSTM], float]:
+    """Early stopping's `val_metric` on recorded tracks (`prediction.train_loop.fit`): the hybrid's
+    median error over the physics model's (`score`), averaged over the leads 100, 200, 300 ms; below
+    1 where the networks help."""
+    phys = score(tracks, config=config, modes=("physics",))
+    leads = LEADS_MS
+    ref = [float(np.median(phys.error_mm["physics"][phys.lead_ms == lead])) for lead in leads]
+
+    def metric(model: DualLSTM) -> float:
+        s = score(tracks, model, config, modes=("hybrid",))
+        e = s.error_mm["hybrid"]
+        return float(
+            np.mean([np.median(e[s.lead_ms == lead]) / r for lead, r in zip(leads, ref, strict=True)])
+        )
+
+    return metric

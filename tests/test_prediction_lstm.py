@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from prediction import lstm
+from prediction import lstm, train_loop
 from prediction import train as tr
 from prediction.estimator import EstimatorConfig
 from sim.dataset import DatasetConfig, generate
@@ -54,7 +54,7 @@ def test_short_training_lowers_the_validation_loss(examples):
         (model.flight, train.flight_x, train.flight_y, val.flight_x, val.flight_y),
         (model.pure, train.pure_x, train.pure_y, val.pure_x, val.pure_y),
     ):
-        m = tr.fit(net, x, y, xv, yv, cfg, "net")
+        m = train_loop.fit(net, x, y, xv, yv, cfg, "net")
         assert m["val_loss_final"] < m["val_loss_initial"]
 
 

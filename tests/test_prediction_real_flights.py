@@ -174,7 +174,7 @@ def test_position_space_targets_agree_with_the_state_targets():
     fixed = ex.lead_err - np.einsum("nkci,ni->nkc", ex.lead_jac, ex.flight_y)
     before, after = (np.median(np.linalg.norm(a[m], axis=-1)) for a in (ex.lead_err, fixed))
     assert after < 0.5 * before and after < 0.003
-    _, by, rows, lead = tr._bounce_set(ex, np.zeros_like(ex.flight_y), EstimatorConfig().physics, 0.8)
+    _, by, rows, lead = tr.bounce_set(ex, np.zeros_like(ex.flight_y), EstimatorConfig().physics, 0.8)
     assert lead is not None and len(rows) == len(by) > 10
     jac, err, mask = lead
     assert mask.any()

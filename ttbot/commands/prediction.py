@@ -263,7 +263,7 @@ def _train(args: argparse.Namespace) -> int:
 
     import torch
 
-    from prediction import evaluate, lstm
+    from prediction import evaluate, lstm, train_loop
     from prediction import train as tr
     from prediction.estimator import EstimatorConfig
 
@@ -279,7 +279,7 @@ def _train(args: argparse.Namespace) -> int:
     ex, exv = tr.extract(train_flights, est_cfg), tr.extract(val_flights, est_cfg)
     cfg = tr.TrainConfig(steps=args.steps, seed=args.seed, **({"lr": args.lr} if args.lr > 0 else {}))
     bars = _Bars(cfg.steps)
-    model, metrics = tr.train_all(ex, exv, cfg, est_cfg, progress=bars)
+    model, metrics = train_loop.train_all(ex, exv, cfg, est_cfg, progress=bars)
     bars.close()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -377,7 +377,7 @@ def _train_tracks(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
-    from prediction import lstm, real_flights, track_eval
+    from prediction import lstm, real_flights, track_eval, train_loop
     from prediction import train as tr
     from prediction.estimator import EstimatorConfig
     from prediction.predictor import card as weights_card
@@ -430,7 +430,7 @@ def _train_tracks(args: argparse.Namespace) -> int:
         if args.prior == "finetune":
             sim_cfg = tr.TrainConfig(steps=args.steps, seed=args.seed)
             print("pre-training on the simulated flights ...", file=sys.stderr)
-            init, prior["metrics"] = tr.train_all(sx, sxv, sim_cfg, est_cfg, progress=bars)
+            init, prior["metrics"] = train_loop.train_all(sx, sxv, sim_cfg, est_cfg, progress=bars)
             bars.close()
             bars = _Bars(cfg.steps)
             prior["training"] = asdict(sim_cfg)
@@ -442,9 +442,10 @@ def _train_tracks(args: argparse.Namespace) -> int:
             )
             prior["real_share"] = share
     print(f"training on {len(train_ex)} examples ({len(ex)} real) ...", file=sys.stderr)
-    model, metrics = tr.train_all(
+    model, metrics = train_loop.train_all(
         train_ex, exv, cfg, est_cfg, progress=bars, init=init, weight=weight, train_pure=init is None,
-        zero_head=init is None, val_metric=tr.track_metric(val_tracks), train_flight=args.networks == "both",
+        zero_head=init is None, val_metric=track_eval.track_metric(val_tracks),
+        train_flight=args.networks == "both",
     )  # fmt: skip
     bars.close()
     out = Path(args.out)
