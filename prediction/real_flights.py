@@ -59,34 +59,33 @@ the correction judged by where it makes the model fly, not by a state); the effe
 set its output scale and its reported validation loss. For the bounce network the rebound
 velocity is effective too: the one from which the model, restarted at the recorded contact (centre
 at z = ball radius, as the predictor restarts it), best flies the next 0.3 s after the bounce.
+
+Where the pieces live: the track's usable part, its recorded bounce and local fits in
+`prediction.track_fits`, the effective states in `prediction.effective_state`; here the
+`RealFlight` assembled from them (`flight`), the tracks mirrored (`mirrored`) and split
+(`validation_mask`).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from prediction import identify, identify_data
+from prediction.effective_state import effective_rebound, effective_states
 from prediction.physics import DEFAULT, PhysicsConfig, bounce, rollout
 from prediction.track_eval import RecordedTrack
+from prediction.track_fits import HALF_WINDOW, Bounce, local_fits, recorded_bounce, usable_end
 
 FloatArray = NDArray[np.float64]
-HALF_WINDOW = 6  # samples each side of the local quadratic fits [-]
-BOUNCE_FIT = 6  # samples each side of the lowest one for the bounce parabolas [-]
 HIT_PLANE_X_M = -1.6  # the predictor's hitting plane (`PredictorConfig.hit_plane_x_m`) [m]
 EXTEND_S = 1.0  # physics extension of the truth beyond the recording [s]
-OUTLIER_M = 0.006  # a sample this far from its local fit is left out of the fits [m]
 MAX_JITTER_S = 0.008  # stamps farther than this from the frame times: keep the stamps [s]
-EFFECTIVE_HORIZON_S = 0.3  # the effective state flies the next this much of the segment [s]
-EFFECTIVE_DT_S = 0.005  # its RK4 step [s]
-EFFECTIVE_PRIOR = (0.002, 0.5, 150.0)  # position noise [m], velocity [m/s] and spin [rad/s] priors
 TARGETS = ("effective", "measured")
-MAX_GAP_S = 0.05  # a longer gap between stamps ends the usable track [s]
-REVERSAL_M = 0.003  # a step this far toward +x ends the usable track (the ball was hit) [m]
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,216 +135,6 @@ class RealFlight:
         return np.asarray(self.smooth_pos[i] + self.vel[i] * d + 0.5 * self.acc[i] * d * d, dtype=np.float64)
 
 
-def _quad(t: FloatArray, y: FloatArray, t0: float) -> FloatArray:
-    """Least-squares quadratic in (t - t0) through y (n, 3): coefficients (3, 3) rows c0, c1, c2."""
-    d = t - t0
-    deg = min(2, len(t) - 1)
-    a = np.stack([d**k for k in range(deg + 1)], axis=1)
-    coef, *_ = np.linalg.lstsq(a, y, rcond=None)
-    out = np.zeros((3, y.shape[1]))
-    out[: deg + 1] = coef
-    return out
-
-
-def local_fits(
-    times: FloatArray,
-    pos: FloatArray,
-    segments: Sequence[NDArray[np.int64]],
-    half: int = HALF_WINDOW,
-    outlier_m: float = OUTLIER_M,
-) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
-    """Fitted centres [m], velocities [m/s], accelerations [m/s^2] (K, 3) and an inlier mask (K,).
-
-    Each sample's quadratic goes through the 2 `half` + 1 inliers nearest it within its own segment
-    (indices), one-sided at the segment's ends. A sample farther than `outlier_m` from the fit of
-    its neighbours (itself left out) is an outlier (the rig's glitches: a mismatched stereo pair, a
-    frame given the wrong stamp) and is left out of the fits (two passes); it keeps fitted values.
-    """
-    k = len(times)
-    inl = np.ones(k, dtype=bool)
-
-    def fits(leave_out: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
-        p, v, a = np.zeros((k, 3)), np.zeros((k, 3)), np.zeros((k, 3))
-        for seg in segments:
-            good = seg[inl[seg]]
-            if len(good) < 4:
-                good = seg
-            for i in seg:
-                pool = good[good != i] if leave_out else good
-                n = len(pool)
-                w = min(2 * half + 1, n)
-                j = int(np.searchsorted(pool, i))
-                lo = min(max(j - half, 0), n - w)
-                idx = pool[lo : lo + w]
-                c = _quad(times[idx], pos[idx], times[i])
-                p[i], v[i], a[i] = c[0], c[1], 2.0 * c[2]
-        return p, v, a
-
-    for _ in range(2):
-        loo, _, _ = fits(leave_out=True)
-        inl = np.linalg.norm(pos - loo, axis=1) <= outlier_m
-    p, v, a = fits(leave_out=False)
-    return p, v, a, inl
-
-
-def effective_states(
-    times: FloatArray,
-    target: FloatArray,
-    seg: NDArray[np.int64],
-    p0: FloatArray,
-    v0: FloatArray,
-    w0: FloatArray,
-    cfg: PhysicsConfig = DEFAULT,
-    horizon_s: float = EFFECTIVE_HORIZON_S,
-    iterations: int = 6,
-) -> tuple[FloatArray, FloatArray]:
-    """The velocity [m/s] and spin [rad/s] (n, 3) at each sample of a segment (indices `seg`) from which
-    the physics model, started at the fitted centre `p0[i]`, best flies the segment's next
-    `horizon_s` of centres `target` [m]: Gauss-Newton on 6 parameters per sample with priors of
-    `EFFECTIVE_PRIOR` around the fitted velocity `v0` and the spin `w0` (which decide where the
-    remaining samples do not: near the segment's end the spin hardly shows), by Levenberg-Marquardt
-    (a step is kept only where it lowers the cost). Free flight, no bounce.
-    """
-    n = len(seg)
-    v, w = v0[seg].copy(), w0[seg].copy()
-    if n == 0:
-        return v, w
-    ts = times[seg]
-    dt = EFFECTIVE_DT_S
-    fut = [np.flatnonzero((ts > ts[j]) & (ts <= ts[j] + horizon_s)) for j in range(n)]
-    m = max((len(f) for f in fut), default=0)
-    if m == 0:
-        return v, w
-    tau = np.zeros((n, m))
-    mask = np.zeros((n, m), dtype=bool)
-    y = np.zeros((n, m, 3))
-    for j, f in enumerate(fut):
-        tau[j, : len(f)] = ts[f] - ts[j]
-        mask[j, : len(f)] = True
-        y[j, : len(f)] = target[seg[f]]
-    duration = float(tau.max()) + 2 * dt
-    sig_p, sig_v, sig_w = EFFECTIVE_PRIOR
-    eps = np.array([1e-3] * 3 + [0.5] * 3)
-    fcfg = replace(cfg, dt_s=dt)
-    start = p0[seg]
-
-    def positions(vv: FloatArray, ww: FloatArray) -> FloatArray:
-        copies = len(vv) // n
-        r = rollout(np.tile(start, (copies, 1)), vv, ww, duration_s=duration, cfg=fcfg, bounces=False)
-        u = np.tile(tau, (copies, 1)) / dt
-        k = np.minimum(u.astype(int), r.times.size - 2)
-        fr = (u - k)[..., None]
-        rows = np.arange(len(vv))[:, None]
-        return r.pos[rows, k] * (1 - fr) + r.pos[rows, k + 1] * fr  # (rows, m, 3)
-
-    prior_sd = np.array([sig_v] * 3 + [sig_w] * 3)
-    theta0 = np.concatenate([v0[seg], w0[seg]], axis=1)
-
-    def cost(pos: FloatArray, theta: FloatArray) -> FloatArray:
-        r = np.where(mask[..., None], pos - y, 0.0) / sig_p
-        return np.asarray(np.sum(r**2, axis=(1, 2)) + np.sum(((theta - theta0) / prior_sd) ** 2, axis=1))
-
-    theta = theta0.copy()
-    lam = np.full(n, 1e-3)
-    for _ in range(iterations):  # Levenberg-Marquardt, a damping per sample
-        batch = np.repeat(theta[None], 7, axis=0)  # (7, n, 6): base, then each parameter nudged
-        for q in range(6):
-            batch[q + 1, :, q] += eps[q]
-        flat = batch.reshape(-1, 6)
-        pos = positions(flat[:, 0:3], flat[:, 3:6]).reshape(7, n, m, 3)
-        c0 = cost(pos[0], theta)
-        r0 = np.where(mask[..., None], pos[0] - y, 0.0).reshape(n, -1) / sig_p
-        diff = np.where(mask[None, ..., None], pos[1:] - pos[0][None], 0.0).reshape(6, n, -1)
-        jac = np.moveaxis(diff / (sig_p * eps[:, None, None]), 0, 2)  # (n, 3m, 6)
-        h = np.einsum("nki,nkj->nij", jac, jac) + np.diag(1.0 / prior_sd**2)[None]
-        g = np.einsum("nki,nk->ni", jac, r0) + (theta - theta0) / prior_sd**2
-        damped = h + lam[:, None, None] * np.eye(6)[None] * np.diagonal(h, axis1=1, axis2=2)[:, None, :]
-        cand = theta - np.linalg.solve(damped, g[..., None])[..., 0]
-        c1 = cost(positions(cand[:, 0:3], cand[:, 3:6]), cand)
-        better = c1 < c0
-        theta = np.where(better[:, None], cand, theta)
-        lam = np.where(better, lam / 3.0, lam * 10.0)
-    v, w = theta[:, 0:3], theta[:, 3:6]
-    return v, w
-
-
-def _roots_between(c: FloatArray, lo: float, hi: float) -> list[float]:
-    """Real roots of c0 + c1 d + c2 d^2 with lo <= d <= hi."""
-    c0, c1, c2 = (float(x) for x in c)
-    if abs(c2) < 1e-12:
-        roots = [-c0 / c1] if abs(c1) > 1e-12 else []
-    else:
-        disc = c1 * c1 - 4 * c2 * c0
-        roots = [] if disc < 0 else [(-c1 + s * math.sqrt(disc)) / (2 * c2) for s in (1.0, -1.0)]
-    return sorted(r for r in roots if lo - 1e-9 <= r <= hi + 1e-9)
-
-
-@dataclass(frozen=True)
-class Bounce:
-    """A recorded bounce: time [s], centre [m], velocity just before and after it [m/s]."""
-
-    t: float
-    pos: FloatArray
-    vel_in: FloatArray
-    vel_out: FloatArray
-
-
-def recorded_bounce(
-    times: FloatArray,
-    pos: FloatArray,
-    radius_m: float = DEFAULT.ball_radius_m,
-    n_fit: int = BOUNCE_FIT,
-    inliers: NDArray[np.bool_] | None = None,
-) -> Bounce | None:
-    """The first bounce of a track on frame times `times` (module doc), or None without one (or with
-    fewer than 3 samples, of the `inliers` if given, on either side of its lowest sample)."""
-    j = identify_data.first_bounce_index(pos)
-    if j is None:
-        return None
-    ok = np.flatnonzero(np.ones(len(times), dtype=bool) if inliers is None else inliers)
-    pre, post = ok[ok < j][-n_fit:], ok[ok > j][:n_fit]
-    if len(pre) < 3 or len(post) < 3:
-        return None
-    t0 = float(times[j])
-    cp, cq = _quad(times[pre], pos[pre], t0), _quad(times[post], pos[post], t0)
-    lo, hi = float(times[j - 1]) - t0, float(times[j + 1]) - t0
-    meet = _roots_between(cp[:, 2] - cq[:, 2], lo, hi)
-    if meet:
-        d = min(meet, key=abs)
-    else:
-        down = cp[:, 2].copy()
-        down[0] -= radius_m
-        cross = _roots_between(down, lo, hi)
-        d = min(cross, key=abs) if cross else 0.0
-
-    def at(c: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return c[0] + c[1] * d + c[2] * d * d, c[1] + 2 * c[2] * d
-
-    p1, v1 = at(cp)
-    p2, v2 = at(cq)
-    return Bounce(t0 + d, 0.5 * (p1 + p2), v1, v2)
-
-
-def usable_end(pos: FloatArray, t: FloatArray | None = None) -> int:
-    """How many samples of a track are one flight with at most one table bounce [-]: it ends before the
-    first step toward +x (the ball was hit back, by a racket or a backstop), before a gap in the stamps
-    `t` [s] longer than `MAX_GAP_S` and before the lowest sample of a second bounce."""
-    end = len(pos)
-    back = np.flatnonzero(np.diff(pos[:, 0]) > REVERSAL_M)
-    if back.size:
-        end = int(back[0]) + 1
-    if t is not None:
-        gap = np.flatnonzero(np.diff(t[:end]) > MAX_GAP_S)
-        if gap.size:
-            end = int(gap[0]) + 1
-    j = identify_data.first_bounce_index(pos[:end])
-    if j is not None:
-        k = identify_data.first_bounce_index(pos[j + 2 : end])
-        if k is not None:
-            end = j + 2 + k
-    return end
-
-
 def flight(
     track: RecordedTrack,
     cfg: PhysicsConfig = DEFAULT,
@@ -357,50 +146,20 @@ def flight(
     physics model needs, `effective_states`) or "measured" (the fitted velocity, the measured spin)."""
     if target not in TARGETS:
         raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
-    if track.spin is None or len(track.t) < 2 * HALF_WINDOW + 1:
+    usable = _usable(track)
+    if usable is None:
         return None
-    t_obs, pos = np.array(track.t, dtype=np.float64), np.array(track.pos, dtype=np.float64)
-    end = usable_end(pos, t_obs)
-    t_obs, pos = t_obs[:end], pos[:end]
-    if len(t_obs) < 2 * HALF_WINDOW + 1:
-        return None
-    times = identify_data.regular_times(t_obs)
-    if np.max(np.abs(times - t_obs)) > MAX_JITTER_S:  # the frame assignment failed (long drop-outs)
-        times = t_obs.copy()
-    idx = np.arange(len(times))
-    inl: NDArray[np.bool_] | None = None
-    for _ in range(2):  # the bounce from all samples, then from the inliers of the fits it splits
-        b = recorded_bounce(times, pos, cfg.ball_radius_m, inliers=inl)
-        segments = [idx] if b is None else [idx[times < b.t], idx[times >= b.t]]
-        sp, vel, acc, inl = local_fits(times, pos, [s for s in segments if len(s)])
-    w_meas = np.array(track.spin, dtype=np.float64)
-    spin = np.repeat(w_meas[None], len(times), axis=0)
-    if b is None:
-        bounce_t, bounce_pos, rebound = math.nan, np.full(3, np.nan), np.full(3, np.nan)
-    else:
-        bounce_t, bounce_pos, rebound = b.t, b.pos, b.vel_out
-        _, w_out = bounce(b.vel_in[None], w_meas[None], cfg)
-        spin[times >= b.t] = w_out[0]
+    t_obs, pos = usable
+    times = _frame_times(t_obs)
+    b, segments, sp, vel, acc = _smoothed(times, pos, cfg.ball_radius_m)
+    spin, w_out = _spins(times, np.array(track.spin, dtype=np.float64), b, cfg)
+    rebound = np.full(3, np.nan) if b is None else b.vel_out
     vel_smooth = vel.copy()
     if target == "effective":
         for seg in segments:
             vel[seg], spin[seg] = effective_states(times, sp, seg, sp, vel_smooth, spin, cfg)
-        if b is not None and len(segments[1]):
-            post = segments[1]
-            contact = np.array([b.pos[0], b.pos[1], cfg.ball_radius_m])
-            tc = np.concatenate([[b.t], times[post]])
-            pc = np.concatenate([contact[None], sp[post]])
-            vc = np.concatenate([b.vel_out[None], vel_smooth[post]])
-            wc = np.repeat(w_out, len(tc), axis=0)
-            ev, _ = effective_states(tc, pc, np.arange(len(tc)), pc, vc, wc, cfg)
-            rebound = ev[0]
-    x = sp[:, 0]
-    cross = np.flatnonzero((x[:-1] > hit_plane_x_m) & (x[1:] <= hit_plane_x_m))
-    if cross.size:
-        c = int(cross[0])
-        hit_t = float(times[c] + (x[c] - hit_plane_x_m) / (x[c] - x[c + 1]) * (times[c + 1] - times[c]))
-    else:
-        hit_t = float(times[-1])
+        if b is not None and w_out is not None and len(segments[1]):
+            rebound = effective_rebound(b, times, sp, vel_smooth, w_out, segments[1], cfg)
     ext = rollout(
         sp[-1], vel[-1], spin[-1], duration_s=EXTEND_S, cfg=cfg, max_bounces=0 if b is not None else 1
     )
@@ -409,10 +168,10 @@ def flight(
         pos=pos,
         vel=vel,
         spin=spin,
-        bounce_t=bounce_t,
-        bounce_pos=bounce_pos,
+        bounce_t=math.nan if b is None else b.t,
+        bounce_pos=np.full(3, np.nan) if b is None else b.pos,
         rebound_vel=rebound,
-        hit_t=hit_t,
+        hit_t=_hit_time(times, sp[:, 0], hit_plane_x_m),
         obs_t=t_obs,
         obs_xyz=pos,
         smooth_pos=sp,
@@ -422,6 +181,67 @@ def flight(
         ext_pos=ext.pos[0],
         name=f"line {track.source_line}",
     )
+
+
+def _usable(track: RecordedTrack) -> tuple[FloatArray, FloatArray] | None:
+    """The stamps [s] (K,) and centres [m] (K, 3) of a track's usable part (`usable_end`); None without
+    a measured spin or with fewer than 2 `HALF_WINDOW` + 1 samples, before or after the cut."""
+    if track.spin is None or len(track.t) < 2 * HALF_WINDOW + 1:
+        return None
+    t_obs, pos = np.array(track.t, dtype=np.float64), np.array(track.pos, dtype=np.float64)
+    end = usable_end(pos, t_obs)
+    t_obs, pos = t_obs[:end], pos[:end]
+    if len(t_obs) < 2 * HALF_WINDOW + 1:
+        return None
+    return t_obs, pos
+
+
+def _frame_times(t_obs: FloatArray) -> FloatArray:
+    """The frame times [s] the stamps `t_obs` stand for (`identify_data.regular_times`); the stamps
+    themselves where that puts one farther than `MAX_JITTER_S` from its frame."""
+    times = identify_data.regular_times(t_obs)
+    if np.max(np.abs(times - t_obs)) > MAX_JITTER_S:  # the frame assignment failed (long drop-outs)
+        times = t_obs.copy()
+    return times
+
+
+def _smoothed(
+    times: FloatArray, pos: FloatArray, radius_m: float
+) -> tuple[Bounce | None, list[NDArray[np.int64]], FloatArray, FloatArray, FloatArray]:
+    """The recorded bounce (None: none), the samples (indices) before and after it, and the local fits'
+    centres [m], velocities [m/s] and accelerations [m/s^2] (K, 3) within each side: the bounce from
+    all samples, then again from the inliers of the fits it splits."""
+    idx = np.arange(len(times))
+    inl: NDArray[np.bool_] | None = None
+    for _ in range(2):
+        b = recorded_bounce(times, pos, radius_m, inliers=inl)
+        segments = [idx] if b is None else [idx[times < b.t], idx[times >= b.t]]
+        sp, vel, acc, inl = local_fits(times, pos, [s for s in segments if len(s)])
+    return b, segments, sp, vel, acc
+
+
+def _spins(
+    times: FloatArray, w_meas: FloatArray, b: Bounce | None, cfg: PhysicsConfig
+) -> tuple[FloatArray, FloatArray | None]:
+    """The spin [rad/s] (K, 3) at each frame time: the measured `w_meas` before the bounce `b`, after
+    it the bounce model's spin out (also returned, (1, 3); None without a bounce) from the falling
+    parabola's velocity at the contact."""
+    spin = np.repeat(w_meas[None], len(times), axis=0)
+    if b is None:
+        return spin, None
+    _, w_out = bounce(b.vel_in[None], w_meas[None], cfg)
+    spin[times >= b.t] = w_out[0]
+    return spin, w_out
+
+
+def _hit_time(times: FloatArray, x: FloatArray, hit_plane_x_m: float) -> float:
+    """When the fitted centres' x [m] (K,) first cross the hitting plane [s] (linear between frames);
+    the last frame time where they never do."""
+    cross = np.flatnonzero((x[:-1] > hit_plane_x_m) & (x[1:] <= hit_plane_x_m))
+    if not cross.size:
+        return float(times[-1])
+    c = int(cross[0])
+    return float(times[c] + (x[c] - hit_plane_x_m) / (x[c] - x[c + 1]) * (times[c + 1] - times[c]))
 
 
 def flights(tracks: Sequence[RecordedTrack], cfg: PhysicsConfig = DEFAULT) -> list[RealFlight]:
