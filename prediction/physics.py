@@ -201,11 +201,7 @@ def rollout(
         stop_below_x: for a single ball, end the rollout at the first sample with x below this [m]
             (a ball past the robot's hitting region needs no more prediction).
     """
-    p, v, w = _as_batch(pos, "pos"), _as_batch(vel, "vel"), _as_batch(spin, "spin")
-    if not (p.shape == v.shape == w.shape):
-        raise PredictionError(f"pos, vel, spin must have equal shapes, got {p.shape}, {v.shape}, {w.shape}")
-    if not (math.isfinite(duration_s) and duration_s > 0):
-        raise PredictionError(f"duration_s must be finite and > 0, got {duration_s}")
+    p, v, w = _initial_states(pos, vel, spin, duration_s)
     n, dt, r = p.shape[0], cfg.dt_s, cfg.ball_radius_m
     k = int(math.ceil(duration_s / dt - 1e-9))
     if n == 1:
@@ -214,39 +210,15 @@ def rollout(
         )
     out_p, out_v, out_w = (np.empty((n, k + 1, 3)) for _ in range(3))
     out_p[:, 0], out_v[:, 0], out_w[:, 0] = p, v, w
-    nan3 = np.full((n, 3), np.nan)
-    b_t, dead_t = np.full(n, np.nan), np.full(n, np.nan)
-    b_p, b_vin, b_vout, b_wout = nan3.copy(), nan3.copy(), nan3.copy(), nan3.copy()
-    n_b = np.zeros(n, dtype=int)
+    met = _Bounces(n)
+    dead_t = np.full(n, np.nan)
     alive = p[:, 2] > FLOOR_Z_M + r
     for i in range(1, k + 1):
         t0 = (i - 1) * dt
         p1, v1, w1 = rk4_step(p, v, w, dt, cfg)
-        hit = alive & (p[:, 2] >= r) & (p1[:, 2] < r) & (v[:, 2] < 0) & (n_b < max_bounces) & bounces
+        hit = alive & (p[:, 2] >= r) & (p1[:, 2] < r) & (v[:, 2] < 0) & (met.count < max_bounces) & bounces
         if np.any(hit):
-            idx = np.flatnonzero(hit)
-            ph, vh, wh = p[idx], v[idx], w[idx]
-            lo, hi = np.zeros(idx.size), np.full(idx.size, dt)
-            zlo, zhi = ph[:, 2] - r, p1[idx, 2] - r
-            for _ in range(3):  # secant / regula falsi on the re-integrated height
-                tau = np.clip(lo + (hi - lo) * zlo / (zlo - zhi), lo, hi)
-                pt, vt, wt = rk4_step(ph, vh, wh, tau[:, None], cfg)
-                above = pt[:, 2] - r >= 0
-                lo, zlo = np.where(above, tau, lo), np.where(above, pt[:, 2] - r, zlo)
-                hi, zhi = np.where(above, hi, tau), np.where(above, zhi, pt[:, 2] - r)
-            on = _over_table(pt)
-            sel = idx[on]
-            if sel.size:
-                vb, wb = bounce(vt[on], wt[on], cfg)
-                first = n_b[sel] == 0
-                b_t[sel[first]] = t0 + tau[on][first]
-                b_p[sel[first]] = pt[on][first]
-                b_vin[sel[first]] = vt[on][first]
-                b_vout[sel[first]] = vb[first]
-                b_wout[sel[first]] = wb[first]
-                rest = (dt - tau[on])[:, None]
-                p1[sel], v1[sel], w1[sel] = rk4_step(pt[on], vb, wb, rest, cfg)
-                n_b[sel] += 1
+            _bounce_within_step(np.flatnonzero(hit), t0, (p, v, w), (p1, v1, w1), met, cfg)
         floor = alive & (p1[:, 2] <= FLOOR_Z_M + r)
         dead_t[floor] = t0 + dt
         keep = ~alive
@@ -254,9 +226,81 @@ def rollout(
         alive = alive & ~floor
         p, v, w = p1, v1, w1
         out_p[:, i], out_v[:, i], out_w[:, i] = p, v, w
-    return Rollout(
-        np.arange(k + 1, dtype=np.float64) * dt, out_p, out_v, out_w, b_t, b_p, b_vin, b_vout, b_wout, dead_t
-    )
+    times = np.arange(k + 1, dtype=np.float64) * dt
+    return Rollout(times, out_p, out_v, out_w, met.t, met.pos, met.vel_in, met.vel_out, met.spin_out, dead_t)
+
+
+def _initial_states(
+    pos: object, vel: object, spin: object, duration_s: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """`rollout`'s initial states as (N, 3) batches [m], [m/s], [rad/s], checked with its horizon."""
+    p, v, w = _as_batch(pos, "pos"), _as_batch(vel, "vel"), _as_batch(spin, "spin")
+    if not (p.shape == v.shape == w.shape):
+        raise PredictionError(f"pos, vel, spin must have equal shapes, got {p.shape}, {v.shape}, {w.shape}")
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise PredictionError(f"duration_s must be finite and > 0, got {duration_s}")
+    return p, v, w
+
+
+class _Bounces:
+    """The table bounces a batch of N balls has made so far in a rollout: how many (N,), and the first
+    one's time since the start [s] (N,), centre [m], velocity just before and after it [m/s] and spin
+    just after it [rad/s] (N, 3), NaN until it happens."""
+
+    def __init__(self, n: int) -> None:
+        self.count = np.zeros(n, dtype=int)
+        self.t = np.full(n, np.nan)
+        self.pos, self.vel_in, self.vel_out, self.spin_out = (np.full((n, 3), np.nan) for _ in range(4))
+
+
+def _bounce_within_step(
+    idx: NDArray[np.intp],
+    t0: float,
+    start: tuple[FloatArray, FloatArray, FloatArray],
+    end: tuple[FloatArray, FloatArray, FloatArray],
+    met: _Bounces,
+    cfg: PhysicsConfig,
+) -> None:
+    """Split the step from `t0` [s] of the balls `idx`, whose bottoms pass down through the table's
+    plane in it, at the crossing (`_crossing`): where that lies over the table, `bounce` is applied
+    there (counted in `met`, recorded if it is the ball's first) and the rest of the step flown,
+    into the states at the step's end `end` (pos, vel, spin (N, 3), changed in place) from those at
+    its start `start`."""
+    p, v, w = start
+    p1, v1, w1 = end
+    tau, pt, vt, wt = _crossing(p[idx], v[idx], w[idx], p1[idx, 2], cfg)
+    on = _over_table(pt)
+    sel = idx[on]
+    if not sel.size:
+        return
+    vb, wb = bounce(vt[on], wt[on], cfg)
+    first = met.count[sel] == 0
+    met.t[sel[first]] = t0 + tau[on][first]
+    met.pos[sel[first]] = pt[on][first]
+    met.vel_in[sel[first]] = vt[on][first]
+    met.vel_out[sel[first]] = vb[first]
+    met.spin_out[sel[first]] = wb[first]
+    rest = (cfg.dt_s - tau[on])[:, None]
+    p1[sel], v1[sel], w1[sel] = rk4_step(pt[on], vb, wb, rest, cfg)
+    met.count[sel] += 1
+
+
+def _crossing(
+    pos: FloatArray, vel: FloatArray, spin: FloatArray, z_end: FloatArray, cfg: PhysicsConfig
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Where balls at `pos`, `vel`, `spin` (M, 3), whose centres fall below z = r by the end of one step
+    (to `z_end` [m] (M,)), cross it: the time into the step [s] (M,) and the state there, by three
+    secant (regula falsi) refinements on the re-integrated height."""
+    dt, r = cfg.dt_s, cfg.ball_radius_m
+    lo, hi = np.zeros(len(pos)), np.full(len(pos), dt)
+    zlo, zhi = pos[:, 2] - r, z_end - r
+    for _ in range(3):  # secant / regula falsi on the re-integrated height
+        tau = np.clip(lo + (hi - lo) * zlo / (zlo - zhi), lo, hi)
+        pt, vt, wt = rk4_step(pos, vel, spin, tau[:, None], cfg)
+        above = pt[:, 2] - r >= 0
+        lo, zlo = np.where(above, tau, lo), np.where(above, pt[:, 2] - r, zlo)
+        hi, zhi = np.where(above, hi, tau), np.where(above, zhi, pt[:, 2] - r)
+    return tau, pt, vt, wt
 
 
 def first_bounce(

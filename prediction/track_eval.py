@@ -197,31 +197,7 @@ def score(
         preds = {
             m: Predictor(replace(base, mode=m), networks=None if m == "physics" else networks) for m in modes
         }
-        spin_from = preds.get("physics", next(iter(preds.values())))  # every mode runs the same filter
-        t_bounce, t_end = recorded_bounce_t(tr), float(tr.t[-1])
-        for i in range(len(tr.t)):
-            t_now = float(tr.t[i])
-            for pred in preds.values():
-                pred.observe(t_now, tr.pos[i])
-            if i < FIRST_QUERY - 1:
-                continue
-            est = spin_from.estimator.estimate()
-            if tr.spin is not None and est is not None and not t_now >= t_bounce:  # measured before it
-                spin_errs.append(_spin_errors(est.spin, est.vel, tr.spin))
-            leads = [lead for lead in leads_ms if t_now + lead / 1000.0 <= t_end]
-            if not leads:
-                continue
-            predicted = {m: pred.track(m) for m, pred in preds.items()}
-            if any(p is None for p in predicted.values()):
-                continue
-            for lead in leads:
-                target = t_now + lead / 1000.0
-                truth = tr.position_at(target)
-                for key, v in zip(rows, (k, t_now, lead, _phase(t_now, target, t_bounce)), strict=True):
-                    rows[key].append(v)
-                for m, p in predicted.items():
-                    assert p is not None
-                    errs[m].append(1000.0 * float(np.linalg.norm(p.at(target) - truth)))
+        _score_track(k, tr, preds, leads_ms, rows, errs, spin_errs)
     spin = np.array(spin_errs, dtype=np.float64).reshape(-1, 3)
     return Scores(
         track=np.array(rows["track"], dtype=np.int64),
@@ -233,6 +209,45 @@ def score(
         spin_error_across_radps=spin[:, 1],
         spin_along_radps=spin[:, 2],
     )
+
+
+def _score_track(
+    k: int,
+    tr: RecordedTrack,
+    preds: dict[str, Predictor],
+    leads_ms: Sequence[int],
+    rows: dict[str, list],
+    errs: dict[str, list[float]],
+    spin_errs: list[tuple[float, float, float]],
+) -> None:
+    """Feed track number `k` to the fresh predictors `preds` (mode -> predictor) and append its
+    comparisons (module docstring) to `score`'s columns: `rows` (track, query time [s], lead [ms],
+    phase), `errs` (mode -> error [mm]) and `spin_errs` (`_spin_errors` [rad/s])."""
+    spin_from = preds.get("physics", next(iter(preds.values())))  # every mode runs the same filter
+    t_bounce, t_end = recorded_bounce_t(tr), float(tr.t[-1])
+    for i in range(len(tr.t)):
+        t_now = float(tr.t[i])
+        for pred in preds.values():
+            pred.observe(t_now, tr.pos[i])
+        if i < FIRST_QUERY - 1:
+            continue
+        est = spin_from.estimator.estimate()
+        if tr.spin is not None and est is not None and not t_now >= t_bounce:  # measured before it
+            spin_errs.append(_spin_errors(est.spin, est.vel, tr.spin))
+        leads = [lead for lead in leads_ms if t_now + lead / 1000.0 <= t_end]
+        if not leads:
+            continue
+        predicted = {m: pred.track(m) for m, pred in preds.items()}
+        if any(p is None for p in predicted.values()):
+            continue
+        for lead in leads:
+            target = t_now + lead / 1000.0
+            truth = tr.position_at(target)
+            for key, v in zip(rows, (k, t_now, lead, _phase(t_now, target, t_bounce)), strict=True):
+                rows[key].append(v)
+            for m, p in predicted.items():
+                assert p is not None
+                errs[m].append(1000.0 * float(np.linalg.norm(p.at(target) - truth)))
 
 
 def _spin_errors(est: FloatArray, vel: FloatArray, measured: FloatArray) -> tuple[float, float, float]:
