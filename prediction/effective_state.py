@@ -48,7 +48,8 @@ def effective_states(
     v, w = v0[seg].copy(), w0[seg].copy()
     if n == 0:
         return v, w
-    fit = _Fit.of(times, target, seg, p0, v0, w0, cfg, horizon_s)
+    theta0 = np.concatenate([v0[seg], w0[seg]], axis=1)
+    fit = _Fit.of(times[seg], target[seg], p0[seg], theta0, replace(cfg, dt_s=EFFECTIVE_DT_S), horizon_s)
     if fit is None:
         return v, w
     theta = fit.theta0.copy()
@@ -81,18 +82,17 @@ class _Fit:
 
     @staticmethod
     def of(
-        times: FloatArray,
+        ts: FloatArray,
         target: FloatArray,
-        seg: NDArray[np.int64],
-        p0: FloatArray,
-        v0: FloatArray,
-        w0: FloatArray,
+        start: FloatArray,
+        theta0: FloatArray,
         cfg: PhysicsConfig,
         horizon_s: float,
     ) -> _Fit | None:
-        """The problem of `effective_states`' arguments; None where no sample has a later one."""
-        n = len(seg)
-        ts = times[seg]
+        """The problem for samples at times `ts` [s] (n,) with target centres `target` [m] (n, 3), the
+        model started at `start` [m] (n, 3) from the priors' centres `theta0` (n, 6) and flown by
+        `cfg`, over the next `horizon_s` [s]; None where no sample has a later one."""
+        n = len(ts)
         dt = EFFECTIVE_DT_S
         fut = [np.flatnonzero((ts > ts[j]) & (ts <= ts[j] + horizon_s)) for j in range(n)]
         m = max((len(f) for f in fut), default=0)
@@ -104,10 +104,9 @@ class _Fit:
         for j, f in enumerate(fut):
             tau[j, : len(f)] = ts[f] - ts[j]
             mask[j, : len(f)] = True
-            y[j, : len(f)] = target[seg[f]]
+            y[j, : len(f)] = target[f]
         duration = float(tau.max()) + 2 * dt
-        theta0 = np.concatenate([v0[seg], w0[seg]], axis=1)
-        return _Fit(p0[seg], tau, mask, y, theta0, replace(cfg, dt_s=dt), duration)
+        return _Fit(start, tau, mask, y, theta0, cfg, duration)
 
     def positions(self, vv: FloatArray, ww: FloatArray) -> FloatArray:
         """The model's centres [m] (rows, m, 3) at the future samples' times, flown from `start` with

@@ -33,10 +33,12 @@ from numpy.typing import NDArray
 from prediction import physics as ph
 from prediction.coefficients import PhysicsConfig
 from prediction.identify_bounce import fit_bounce, fit_spin_decay, impacts
-from prediction.identify_data import EventFlights, FloatArray, Segment
+from prediction.identify_data import EventFlights, Segment
 from prediction.identify_flight import fit_flight, landing_errors
 from prediction.identify_report import bounce_report, flight_report, lag_check, published_check
 from prediction.recorded import Event, consecutive
+
+FloatArray = NDArray[np.float64]
 
 
 def robust_std(x: FloatArray) -> float:

@@ -20,11 +20,12 @@ from scipy.optimize import least_squares
 
 from prediction import physics as ph
 from prediction.coefficients import PhysicsConfig
-from prediction.identify_data import EventFlights, FloatArray
+from prediction.identify_data import EventFlights
 from prediction.identify_flight import landing
 from prediction.recorded import Event
 from ttbot.errors import InputError
 
+FloatArray = NDArray[np.float64]
 RESTITUTION_KNOTS_MPS = (1.5, 2.5, 3.5)
 
 

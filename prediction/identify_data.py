@@ -23,16 +23,6 @@ from prediction.recorded import Event, first_bounce_bottom
 FloatArray = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class Segment:
-    """A recorded free flight: times from its first sample [s] (K,), centres [m] (K, 3), spin [rad/s]."""
-
-    t: FloatArray
-    pos: FloatArray
-    spin: FloatArray
-    name: str = ""
-
-
 def regular_times(t: FloatArray) -> FloatArray:
     """Evenly spaced frame times [s] that jittered stamps `t` stand for (dropped frames kept as gaps).
 
@@ -67,6 +57,16 @@ def first_bounce_index(pos: FloatArray) -> int | None:
     a run of equal lowest heights), or None (`recorded.first_bounce_bottom`)."""
     bottom = first_bounce_bottom(pos[:, 2])
     return None if bottom is None else bottom[1]
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A recorded free flight: times from its first sample [s] (K,), centres [m] (K, 3), spin [rad/s]."""
+
+    t: FloatArray
+    pos: FloatArray
+    spin: FloatArray
+    name: str = ""
 
 
 def track_segment(t: FloatArray, pos: FloatArray, spin: FloatArray, name: str = "", min_points: int = 10) -> (

@@ -17,14 +17,16 @@ from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from prediction import physics as ph
 from prediction.coefficients import PhysicsConfig
-from prediction.identify_data import EventFlights, FloatArray, Segment
+from prediction.identify_data import EventFlights, Segment
 from prediction.table import NET_HEIGHT_M
 from ttbot.errors import InputError
 
+FloatArray = NDArray[np.float64]
 EVENT_SCALE_M = 0.05  # typical bounce-point residual of one event flight [m]
 TRACK_SCALE_M = 0.004  # typical position residual of one track sample [m]
 

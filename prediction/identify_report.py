@@ -11,10 +11,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import NDArray
 
 from prediction.coefficients import PhysicsConfig
 from prediction.identify_bounce import bounce_residuals
-from prediction.identify_data import EventFlights, FloatArray, Segment
+from prediction.identify_data import EventFlights, Segment
 from prediction.identify_flight import (
     TrackFit,
     fit_flight_and_lag,
@@ -24,6 +25,7 @@ from prediction.identify_flight import (
     net_clearance,
 )
 
+FloatArray = NDArray[np.float64]
 PUBLISHED = {"drag_coefficient": (0.40, 0.55), "restitution": (0.88, 0.95), "friction": (0.1, 0.25)}
 REFERENCE = PhysicsConfig(drag_coefficient=0.5, lift_slope=0.1754, spin_decay_per_s=0.0)
 """The plain reference: C_D 0.5 and a linear Magnus term k_m (w x v) with k_m = 0.001."""

@@ -33,8 +33,9 @@ from numpy.typing import NDArray
 from prediction import lstm
 from prediction.estimator import EstimatorConfig
 from prediction.physics import PhysicsConfig
-from prediction.train import Examples, FloatArray, TrainConfig, bounce_set
+from prediction.train import Examples, TrainConfig, bounce_set
 
+FloatArray = NDArray[np.float64]
 LEAD_SCALE_M = 0.01  # the position-space targets' loss unit [m] (Huber: quadratic below it)
 Lead = tuple[FloatArray, FloatArray, NDArray[np.bool_]]  # Jacobians, errors, mask (`train.lead_targets`)
 
@@ -268,82 +269,80 @@ def train_all(
     torch.manual_seed(cfg.seed)  # the networks' initial weights: torch's own seed differs per process
     model = copy.deepcopy(init) if init is not None else lstm.DualLSTM(lstm_cfg)
     model.train()
-    rescale = init is None
-    metrics: dict[str, Any] = {}
     judge = None if val_metric is None else (lambda: val_metric(model))
+    run = _Run(cfg, progress, init is None, weight, zero_head, judge)
+    metrics: dict[str, Any] = {}
     if train_flight:
-        metrics["flight"] = _fit_flight(
-            model, train, val, cfg, progress, rescale=rescale, weight=weight, zero_head=zero_head,
-            val_metric=judge,
-        )  # fmt: skip
+        metrics["flight"] = _fit_flight(model, train, val, run)
     else:  # a new bounce network, its weights drawn from the seed set above (a deep copy draws none)
         metrics["flight"] = {"trained": False}
         model.bounce = lstm.CorrectionLSTM(lstm.BOUNCE_IN, lstm.BOUNCE_OUT, model.config)
     if train_pure and train_flight:
-        metrics["pure"] = fit(
-            model.pure, train.pure_x, train.pure_y, val.pure_x, val.pure_y, cfg, "pure",
-            _named(progress, "pure"), rescale=rescale, weight=weight, zero_head=zero_head,
-        )  # fmt: skip
+        metrics["pure"] = run.fit(
+            model.pure, "pure", train.pure_x, train.pure_y, val.pure_x, val.pure_y, weight, judged=False
+        )
     else:
         metrics["pure"] = {"trained": False}
     new_bounce = not train_flight  # its own scaling, from no correction
-    metrics["bounce"] = _fit_bounce(
-        model, train, val, cfg, est_cfg.physics, horizon_s, progress, rescale=rescale or new_bounce,
-        weight=weight, zero_head=zero_head or new_bounce, val_metric=judge,
-    )  # fmt: skip
+    bounce_run = run._replace(rescale=run.rescale or new_bounce, zero_head=zero_head or new_bounce)
+    metrics["bounce"] = _fit_bounce(model, train, val, est_cfg.physics, horizon_s, bounce_run)
     model.eval()
     return model, metrics
 
 
-def _named(
-    progress: Callable[[str, int, float], None] | None, name: str
-) -> Callable[[int, float], None] | None:
-    """`train_all`'s `progress` as `fit`'s, for the network `name` (None: no progress)."""
-    return None if progress is None else (lambda s, loss: progress(name, s, loss))
+class _Run(NamedTuple):
+    """What `train_all` gives each network's `fit`: the settings, the progress callback (network name,
+    step, loss), whether to standardise anew (`rescale`), the training examples' sampling weights,
+    whether to start from no correction (`zero_head`) and the early-stopping metric (None: the
+    validation loss)."""
+
+    cfg: TrainConfig
+    progress: Callable[[str, int, float], None] | None
+    rescale: bool
+    weight: FloatArray | None
+    zero_head: bool
+    val_metric: Callable[[], float] | None
+
+    def fit(
+        self,
+        net: lstm.CorrectionLSTM,
+        name: str,
+        x: FloatArray,
+        y: FloatArray,
+        xv: FloatArray,
+        yv: FloatArray,
+        weight: FloatArray | None,
+        lead: Lead | None = None,
+        judged: bool = True,
+    ) -> dict[str, float]:
+        """`fit` the network `name` with these options, its examples weighing `weight`; early-stopped
+        on `val_metric` where `judged`."""
+        progress = self.progress
+        named = None if progress is None else (lambda s, loss: progress(name, s, loss))
+        return fit(
+            net, x, y, xv, yv, self.cfg, name, named, rescale=self.rescale, weight=weight,
+            zero_head=self.zero_head, val_metric=self.val_metric if judged else None, lead=lead,
+        )  # fmt: skip
 
 
-def _fit_flight(
-    model: lstm.DualLSTM,
-    train: Examples,
-    val: Examples,
-    cfg: TrainConfig,
-    progress: Callable[[str, int, float], None] | None,
-    *,
-    rescale: bool,
-    weight: FloatArray | None,
-    zero_head: bool,
-    val_metric: Callable[[], float] | None,
-) -> dict[str, float]:
+def _fit_flight(model: lstm.DualLSTM, train: Examples, val: Examples, run: _Run) -> dict[str, float]:
     """`train_all`'s flight network (`fit`), on its position-space targets where `train` has them;
-    judged with the bounce network switched off where `val_metric` is given (restored after)."""
+    judged with the bounce network switched off where early stopping is on a metric (restored after)."""
     bounce_state = copy.deepcopy(model.bounce.state_dict())
-    if val_metric is not None:
+    if run.val_metric is not None:
         zero_output(model.bounce)
     lead = None
     if train.lead_err is not None and train.lead_jac is not None and train.lead_mask is not None:
         lead = (train.lead_jac, train.lead_err, train.lead_mask)
-    metrics = fit(
-        model.flight, train.flight_x, train.flight_y, val.flight_x, val.flight_y, cfg, "flight",
-        _named(progress, "flight"), rescale=rescale, weight=weight, zero_head=zero_head,
-        val_metric=val_metric, lead=lead,
-    )  # fmt: skip
+    metrics = run.fit(
+        model.flight, "flight", train.flight_x, train.flight_y, val.flight_x, val.flight_y, run.weight, lead
+    )
     model.bounce.load_state_dict(bounce_state)
     return metrics
 
 
 def _fit_bounce(
-    model: lstm.DualLSTM,
-    train: Examples,
-    val: Examples,
-    cfg: TrainConfig,
-    physics: PhysicsConfig,
-    horizon_s: float,
-    progress: Callable[[str, int, float], None] | None,
-    *,
-    rescale: bool,
-    weight: FloatArray | None,
-    zero_head: bool,
-    val_metric: Callable[[], float] | None,
+    model: lstm.DualLSTM, train: Examples, val: Examples, physics: PhysicsConfig, horizon_s: float, run: _Run
 ) -> dict[str, float]:
     """`train_all`'s bounce network (`fit`), behind the flight network as trained: its examples made
     from the flight-corrected states (`train.bounce_set`, rollouts of `horizon_s` [s]), each weighing
@@ -353,11 +352,8 @@ def _fit_bounce(
         fc_va = _batched(model.flight, val.flight_x)
     bx, by, rows, blead = bounce_set(train, fc_tr, physics, horizon_s)
     bxv, byv, _, _ = bounce_set(val, fc_va, physics, horizon_s)
-    bw = None if weight is None else weight[rows]
-    return fit(
-        model.bounce, bx, by, bxv, byv, cfg, "bounce", _named(progress, "bounce"), rescale=rescale,
-        weight=bw, zero_head=zero_head, val_metric=val_metric, lead=blead,
-    )  # fmt: skip
+    bw = None if run.weight is None else run.weight[rows]
+    return run.fit(model.bounce, "bounce", bx, by, bxv, byv, bw, blead)
 
 
 def zero_output(net: lstm.CorrectionLSTM) -> None:
