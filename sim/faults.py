@@ -12,8 +12,8 @@
 - `torque_noise=F`: every 1 ms step, each motor's torque is disturbed by a normal of F times its
   limit, the sum clipped to the limit (a noisy current loop, an unmodelled load);
 - `loss=P`: each message a real rig and arm send over the network (camera frames, observations,
-  predictions, arm states, commands: `ttbot.transport.LOSSY`) is lost with probability P, by the
-  publishing node's own bus (`ttbot.transport.LossModel`); a node whose input of a frame is lost goes
+  predictions, arm states, commands: `ttbot.loss.LOSSY`) is lost with probability P, by the
+  publishing node's own bus (`ttbot.loss.LossModel`); a node whose input of a frame is lost goes
   on without it (the predictor without that observation, the planner on the arm's previous state, the
   arm on its last command), and in lockstep the simulator does not wait for a frame it lost;
 - `restart=NODE` (perception, predictor or planner): once per trial, at a time drawn in

@@ -12,7 +12,7 @@ from sim.faults import Faults, TrialFaults
 from sim.launcher import launch
 from sim.trial import TrialConfig, TrialWorld
 from ttbot.errors import ConfigError
-from ttbot.transport import LossModel
+from ttbot.loss import LossModel
 from ttbot.trials import TrialsConfig, run_trials
 
 SPEC = robots.load("kr6")

@@ -27,7 +27,6 @@ are lost on every run and in every process, and the simulator can tell which of 
 
 from __future__ import annotations
 
-import hashlib
 import ipaddress
 import json
 import queue
@@ -44,6 +43,7 @@ import zenoh
 
 from ttbot import messages
 from ttbot.errors import ConfigError, DecodeError, TransportError
+from ttbot.loss import LOSSY, LossModel
 
 T = TypeVar("T")
 
@@ -151,28 +151,6 @@ def open_session(
         raise TransportError(
             f"cannot open a Zenoh session ({config_file or 'loopback default'}): {exc}"
         ) from exc
-
-
-LOSSY = ("frames", "observation", "prediction", "command", "state")
-"""The logical keys a `LossModel` loses messages on: what a real rig and arm send over a network (camera
-frames, observations, predictions, commands, arm states). The lockstep hand-overs (acks), trial infos,
-heartbeats and the simulator's monitors are the simulation's own scaffolding (or liveness) and never lost."""
-
-
-@dataclass(frozen=True)
-class LossModel:
-    """Messages lost on purpose: each message of a `LOSSY` key with probability `p` [-], drawn from
-    `seed`, its key, its trial and its frame (a hash, the same in every process)."""
-
-    p: float
-    seed: int = 0
-
-    def lost(self, key: str, trial: int, seq: int) -> bool:
-        """Whether the message of frame `seq` of trial `trial` on `key` (a full key expression) is lost."""
-        if self.p <= 0.0:
-            return False
-        digest = hashlib.blake2b(f"{self.seed}/{trial}/{seq}/{key}".encode(), digest_size=8).digest()
-        return int.from_bytes(digest, "little") / 2.0**64 < self.p
 
 
 @dataclass

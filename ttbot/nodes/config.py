@@ -14,7 +14,7 @@ from prediction.modes import MODES as PREDICTORS
 from prediction.table import HALF_LENGTH_M, HALF_WIDTH_M, on_table
 from ttbot.config import check, from_mapping, load
 from ttbot.errors import ConfigError
-from ttbot.transport import LossModel
+from ttbot.loss import LossModel
 
 TEXT_FORMATS = (".toml", ".yaml", ".yml")  # node config files `ttbot.config.load` reads; others are JSON
 
@@ -65,7 +65,7 @@ class NodeConfig(NodeSettings):
         free: free-running (real cameras, a real arm): no lockstep; perception takes the newest frames,
             the planner the newest prediction and arm state, and nothing waits for anything.
         loss: probability that the node's bus loses a network message it publishes (the `loss` fault,
-            `ttbot.transport.LossModel`) [-]; 0 = none.
+            `ttbot.loss.LossModel`) [-]; 0 = none.
         loss_seed: the seed of those losses (the run's).
     """
 

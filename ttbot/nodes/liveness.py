@@ -116,3 +116,19 @@ class Liveness:
         for node, seen in self.last_seen.items():
             if now - seen > self.dead_after_s:
                 raise NodeFailure(node, f"no heartbeat for {now - seen:.1f} s (dead or hung)")
+
+    def await_restart(self, node: str, timeout_s: float) -> None:
+        """Wait for the `ready` of `node`, started again in the place of one stopped (the `restart`
+        fault), the other nodes' heartbeats counting as seen meanwhile; `NodeFailure` for a node that
+        says it failed, `TransportError` after `timeout_s` [s]."""
+        end = time.monotonic() + timeout_s
+        while True:
+            hb = self.heartbeats.get(timeout=WAIT_SLICE_S)
+            if hb is not None and hb.status.startswith(FAILED):
+                raise NodeFailure(hb.node, hb.status)
+            if hb is not None and hb.node in self.last_seen:
+                self.last_seen[hb.node] = time.monotonic()
+                if hb.node == node and hb.status == "ready":
+                    return
+            if time.monotonic() > end:
+                raise TransportError(f"the restarted {node} did not start within {timeout_s} s")

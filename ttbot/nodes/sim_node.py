@@ -27,7 +27,7 @@ from sim.ball import Ball
 from sim.trial import TrialWorld
 from ttbot.errors import TransportError
 from ttbot.messages import Ack, FrameSet, Heartbeat, PlanSummary, TrialInfo
-from ttbot.nodes.liveness import FAILED, WAIT_SLICE_S, Liveness, NodeFailure
+from ttbot.nodes.liveness import WAIT_SLICE_S, Liveness
 from ttbot.nodes.perception_node import encode_image
 from ttbot.transport import Bus, Queue
 
@@ -213,20 +213,9 @@ class SimNode:
         if self.restart_node is None:
             raise TransportError("the restart fault needs node threads to restart (`NodeGroup.restart`)")
         self.restart_node(name)
-        end = time.monotonic() + self.timeout_s
-        while True:
-            hb = self.heartbeats.get(timeout=WAIT_SLICE_S)
-            if hb is not None and hb.status.startswith(FAILED):
-                raise NodeFailure(hb.node, hb.status)
-            if hb is not None and hb.node == name and hb.status == "ready":
-                break
-            if hb is not None and self.liveness is not None and hb.node in self.liveness.last_seen:
-                self.liveness.last_seen[hb.node] = time.monotonic()  # the others beat on meanwhile
-            if time.monotonic() > end:
-                raise TransportError(f"the restarted {name} did not start within {self.timeout_s} s")
+        assert self.liveness is not None  # the nodes are up: `wait_ready` has run
+        self.liveness.await_restart(name, self.timeout_s)
         time.sleep(0.2)  # its subscriptions reach this session's publishers
-        if self.liveness is not None:
-            self.liveness.last_seen[name] = time.monotonic()
         self.trial_pub.put(info)
         self.world.faults.counts.restarts += 1
 
