@@ -1,10 +1,12 @@
 """Draw docs/faults.png: the return rate, with its 95 % Wilson interval, against each fault's level.
 
-Each argument is the `--json` summary of one `ttbot trials --fault NAME=VALUE` run (or of the run
-without faults, the level 0 of every fault), e.g.
+Each argument is a fault campaign's table (`campaign.json`: each cell one fault level, the cell without
+faults the level 0 of every fault) or the `--json` summary of one `ttbot trials --fault NAME=VALUE` run:
 
-    ttbot trials --n 100 --camera-mode projected --workers 2 --fault frame_drop=0.1 --json | tail -1 > fd.json
-    python docs/fault_plot.py none.json fd.json ... --out docs/faults.png
+    ttbot campaign configs/faults.toml --out reports/faults
+    python docs/fault_plot.py reports/faults/campaign.json --out docs/faults.png
+
+A `restart=NODE` cell has a node, not a level: it is not drawn (the README's table gives it).
 """
 
 from __future__ import annotations
@@ -24,7 +26,10 @@ def main() -> None:
     p.add_argument("summaries", nargs="+", help="trials --json summaries")
     p.add_argument("--out", default="docs/faults.png")
     args = p.parse_args()
-    runs = [json.loads(Path(f).read_text()) for f in args.summaries]
+    runs = []
+    for f in args.summaries:
+        data = json.loads(Path(f).read_text())
+        runs += data["cells"] if "cells" in data else [data]
     base = [r for r in runs if "faults" not in r]
     by_fault: dict[str, list[tuple[float, float, float, float]]] = {}
     for r in runs:
@@ -32,8 +37,12 @@ def main() -> None:
             if name != "injected" and isinstance(level, (int, float)) and level:  # restart: a node
                 lo, hi = r["return_rate_ci95"]
                 by_fault.setdefault(name, []).append((level, r["return_rate"], lo, hi))
-    fig, axes = plt.subplots(1, len(by_fault), figsize=(3.2 * len(by_fault), 3.2), sharey=True, squeeze=False)
-    for ax, (name, points) in zip(axes[0], sorted(by_fault.items()), strict=True):
+    cols = min(4, len(by_fault))
+    rows = -(-len(by_fault) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.0 * rows), sharey=True, squeeze=False)
+    for ax in axes.flat[len(by_fault) :]:
+        ax.set_visible(False)
+    for ax, (name, points) in zip(axes.flat, sorted(by_fault.items()), strict=False):
         if base:
             lo, hi = base[0]["return_rate_ci95"]
             points = [(0.0, base[0]["return_rate"], lo, hi), *points]
@@ -50,7 +59,8 @@ def main() -> None:
         }
         ax.set_xlabel(units.get(name, "probability"))
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("returned [%] (95 % CI)")
+    for row in axes:
+        row[0].set_ylabel("returned [%] (95 % CI)")
     axes[0][0].set_ylim(0, 102)
     n = runs[0]["n"]
     fig.suptitle(
