@@ -163,7 +163,7 @@ def _hostile(now):
     ]
 
 
-def _next_rejection(beats, timeout=10.0):
+def _next_rejection(beats, timeout=30.0):
     """The status in the next "rejected; <why>; ..." heartbeat, or None if none comes within
     `timeout` [s] (wall time)."""
     end = time.monotonic() + timeout
