@@ -94,10 +94,12 @@ def test_racket_model_validates() -> None:
         RacketModel(restitution=1.5)
 
 
-def test_impact_model_predicts_the_mujoco_racket() -> None:
-    """Balls shot obliquely, with spin, at the blade of the MuJoCo arm held in its ready pose leave it
-    as the impact model says: median velocity error below 6 % (the MuJoCo contact's restitution
-    scatters by +-0.05 per shot), median tangential error below 0.1 m/s."""
+@pytest.mark.parametrize("spin_radps", [100.0, 500.0])
+def test_impact_model_predicts_the_mujoco_racket(spin_radps: float) -> None:
+    """Balls shot obliquely, with spin (each component up to `spin_radps`: a serve's spin too), at the
+    blade of the MuJoCo arm held in its ready pose leave it as the impact model says: median velocity
+    error below 6 % (the MuJoCo contact's restitution scatters by +-0.05 per shot), median tangential
+    error below 0.1 m/s."""
     import mujoco
 
     import robots
@@ -118,7 +120,7 @@ def test_impact_model_predicts_the_mujoco_racket() -> None:
         rot = data.site_xmat[site].reshape(3, 3).copy()
         n = rot[:, 2]
         v = -rng.uniform(2, 8) * n + rot[:, 0] * rng.uniform(-2, 2) + rot[:, 1] * rng.uniform(-2, 2)
-        world.set_ball(data.site_xpos[site] + 0.06 * n, v, rng.uniform(-100, 100, 3))
+        world.set_ball(data.site_xpos[site] + 0.06 * n, v, rng.uniform(-spin_radps, spin_radps, 3))
         before = None
         for _ in range(300):
             # hold the arm still (bias compensation and a stiff PD) while the ball hits it
