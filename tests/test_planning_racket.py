@@ -94,12 +94,13 @@ def test_racket_model_validates() -> None:
         RacketModel(restitution=1.5)
 
 
-@pytest.mark.parametrize("spin_radps, max_rel", [(100.0, 0.06), (500.0, 0.08)])
+@pytest.mark.parametrize("spin_radps, max_rel", [(0.0, 0.06), (500.0, 0.08)])
 def test_impact_model_predicts_the_mujoco_racket(spin_radps: float, max_rel: float) -> None:
-    """Balls shot obliquely, with spin (each component up to `spin_radps`: a serve's spin too), at the
-    blade of the MuJoCo arm held in its ready pose leave it as the impact model says: median tangential
-    error below 0.1 m/s, median velocity error below `max_rel` (the MuJoCo contact's restitution
-    scatters by +-0.05 per shot, a little more with much spin: 4 % of the normal speed at 500 rad/s)."""
+    """Balls shot obliquely, with spin (each component within +-100 rad/s, or a serve's: 250-500 rad/s
+    about a random axis, `spin_radps`), at the blade of the MuJoCo arm held in its ready pose leave it
+    as the impact model says: median tangential error below 0.1 m/s, median velocity error below
+    `max_rel` (the MuJoCo contact's restitution scatters by +-0.05 per shot, a little more with much
+    spin: 4 % of the normal speed at 500 rad/s)."""
     import mujoco
 
     import robots
@@ -120,7 +121,11 @@ def test_impact_model_predicts_the_mujoco_racket(spin_radps: float, max_rel: flo
         rot = data.site_xmat[site].reshape(3, 3).copy()
         n = rot[:, 2]
         v = -rng.uniform(2, 8) * n + rot[:, 0] * rng.uniform(-2, 2) + rot[:, 1] * rng.uniform(-2, 2)
-        world.set_ball(data.site_xpos[site] + 0.06 * n, v, rng.uniform(-spin_radps, spin_radps, 3))
+        w = rng.uniform(-100, 100, 3)
+        if spin_radps:
+            w = rng.normal(size=3)
+            w *= rng.uniform(0.5, 1.0) * spin_radps / np.linalg.norm(w)
+        world.set_ball(data.site_xpos[site] + 0.06 * n, v, w)
         before = None
         for _ in range(300):
             # hold the arm still (bias compensation and a stiff PD) while the ball hits it
