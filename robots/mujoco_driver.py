@@ -94,6 +94,10 @@ class MujocoDriver(Driver):
             tau=d.ctrl[self._act],
         )
 
+    def joint_positions(self) -> np.ndarray:
+        """The arm's joint positions now [rad] ([m] for a rail), a view of MuJoCo's state (cheap: no copy)."""
+        return self.data.qpos[self._qadr]
+
     def set_state(self, q: np.ndarray, dq: np.ndarray | None = None) -> None:
         """Place the arm at `q` [rad] (with speeds `dq`, default zero) and hold it there."""
         self.data.qpos[self._qadr] = q

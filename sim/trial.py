@@ -119,6 +119,7 @@ class TrialWorld:
         self.referee = Referee()
         self.pending: list[tuple[float, JointTrajectory]] = []  # (when it acts [s], trajectory)
         self.rejected: list[str] = []
+        self.beyond_limits_steps = 0  # physics steps with a joint outside its position limits [-]
         self.seq = 0
         self.ball_at_hit: np.ndarray | None = None
         if self.config.faults.outliers and camera_mode == "rendered":
@@ -144,6 +145,7 @@ class TrialWorld:
             self.cameras.new_scene()
         self.referee = Referee()
         self.pending, self.rejected = [], []
+        self.beyond_limits_steps = 0
         self.seq = 0
         self.ball_at_hit = None
         self.faults = TrialFaults.draw(self.config.faults, seed, self.rig.names)
@@ -225,6 +227,9 @@ class TrialWorld:
         if self.faults.faults.torque_noise:
             self.driver.write_torque(self.faults.torque(tau, self.robot.tau_max))
         w.step()
+        q = self.driver.joint_positions()
+        if np.any(q < self.robot.q_min) or np.any(q > self.robot.q_max):
+            self.beyond_limits_steps += 1
         was_hit = self.referee.hit_time is not None
         contacts = w.ball_contacts() if w.data.ncon else []
         pos = w.data.qpos[w.ball_qpos_adr : w.ball_qpos_adr + 3]

@@ -85,6 +85,12 @@ def test_the_world_loses_images_shows_false_balls_and_keeps_torques_within_limit
         tau = noisy.world.data.ctrl[noisy.driver._act]
         assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= SPEC.tau_max + 1e-9)
     assert noisy.faults.counts.torque_steps == 50
+    assert noisy.beyond_limits_steps == 0  # the joints stay inside their ranges, and it is counted:
+    q = SPEC.q_ready.copy()
+    q[0] = SPEC.q_max[0] + 0.05
+    noisy.driver.set_state(q)
+    noisy.step()
+    assert noisy.beyond_limits_steps == 1
 
 
 def test_trials_with_faults_count_them_and_stay_deterministic():

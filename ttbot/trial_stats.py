@@ -48,6 +48,7 @@ def summarize(
         "obs_to_command_ms_p99": stats.percentile(o2c, 99),
         "messages": {"per_key": messages, "lost": sum(v.get("lost", 0) for v in messages.values())},
         "safety_rejections": sum(r.rejected for r in records),
+        "beyond_limits_steps": sum(r.beyond_limits_steps for r in records),
         **({"realtime": realtime_summary(records)} if config.realtime else {}),
         **({"faults": faults_summary(records, config)} if config.faults.any else {}),
         "trials_per_s": len(records) / play_s if play_s > 0 else None,

@@ -22,6 +22,7 @@ COLUMNS = (
     "obs_to_command_ms_p50",
     "obs_to_command_ms_p99",
     "safety_rejections",
+    "beyond_limits_steps",
     "trials_per_s",
 )
 OUTCOME_COLOURS = ("#2ca02c", "#ff7f0e", "#d62728", "#7f7f7f", "#c7c7c7")  # as `ttbot trials --report`

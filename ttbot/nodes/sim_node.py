@@ -78,6 +78,7 @@ class TrialRecord:
     plan_status: str = ""
     commands: int = 0
     rejected: int = 0
+    beyond_limits_steps: int = 0  # 1 ms steps with a joint outside its position limits (MuJoCo's state)
     frames: int = 0
     observations: int = 0
     prediction_error_at_hit_mm: float | None = None
@@ -359,7 +360,7 @@ class SimNode:
         rec.serve = ref.serve
         rec.events = [(e.t, e.kind, e.pos) for e in ref.events]
         rec.hit_time = ref.hit_time
-        rec.rejected = len(w.rejected)
+        rec.rejected, rec.beyond_limits_steps = len(w.rejected), w.beyond_limits_steps
         if rec.hit_time is not None:
             after = [e for e in ref.events if e.t > rec.hit_time and e.kind == "bounce_opponent"]
             if after and rec.outcome == "returned":
