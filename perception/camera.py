@@ -24,17 +24,17 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ttbot.arrays import frozen_array
+from ttbot.arrays import checked_frozen_array
 from ttbot.errors import ConfigError, InputError
 
 FloatArray = NDArray[np.float64]
 
 
-def _ro(a: object, shape: tuple[int, ...], name: str) -> FloatArray:
-    arr = np.asarray(a, dtype=np.float64)
-    if arr.size != int(np.prod(shape)) or not np.all(np.isfinite(arr)):
-        raise ConfigError(f"Camera.{name} = {a!r}: must be {shape} finite numbers")
-    return frozen_array(arr, shape)
+def _ro(a: ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
+    def error(_: FloatArray) -> ConfigError:
+        return ConfigError(f"Camera.{name} = {a!r}: must be {shape} finite numbers")
+
+    return checked_frozen_array(a, shape, error, reshape=True)
 
 
 @dataclass(frozen=True, kw_only=True)

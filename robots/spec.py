@@ -53,14 +53,13 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from robots.descriptions import DESCRIPTIONS_DIR
 from robots.kinematics import urdf_limits
-from ttbot.arrays import frozen_array
+from ttbot.arrays import checked_frozen_array
 from ttbot.errors import RobotError
 
 FloatArray = NDArray[np.float64]
@@ -68,11 +67,11 @@ FloatArray = NDArray[np.float64]
 RACKET_FRAME = "racket_center"
 
 
-def _ro(a: Any, shape: tuple[int, ...], name: str) -> FloatArray:
-    arr = frozen_array(a)
-    if arr.shape != shape or not np.all(np.isfinite(arr)):
-        raise RobotError(f"RobotSpec.{name}: expected a finite array of shape {shape}, got {arr.shape}")
-    return arr
+def _ro(a: ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
+    def error(arr: FloatArray) -> RobotError:
+        return RobotError(f"RobotSpec.{name}: expected a finite array of shape {shape}, got {arr.shape}")
+
+    return checked_frozen_array(a, shape, error)
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

@@ -26,9 +26,9 @@ from functools import cached_property
 from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from ttbot.arrays import frozen_array
+from ttbot.arrays import checked_frozen_array
 from ttbot.errors import RobotError
 
 FloatArray = NDArray[np.float64]
@@ -50,11 +50,11 @@ def hermite_rate(u: Any, h: Any, p0: Value, v0: Value, p1: Value, v1: Value) -> 
     return (d00 * p0 + d01 * p1) / h + d10 * v0 + d11 * v1
 
 
-def _frozen(a: object, shape: tuple[int, ...] | None = None, name: str = "array") -> FloatArray:
-    arr = frozen_array(a)
-    if shape is not None and arr.shape != shape:
-        raise RobotError(f"{name} has shape {arr.shape}, expected {shape}")
-    return arr
+def _frozen(a: ArrayLike, shape: tuple[int, ...] | None = None, name: str = "array") -> FloatArray:
+    def error(arr: FloatArray) -> RobotError:
+        return RobotError(f"{name} has shape {arr.shape}, expected {shape}")
+
+    return checked_frozen_array(a, shape, error, finite=False)
 
 
 class PathExtremes(NamedTuple):
