@@ -21,9 +21,9 @@ from numpy.typing import NDArray
 from prediction.physics import DEFAULT, PhysicsConfig
 from prediction.single import flight_constants, rk4_one
 from prediction.table import BALL_RADIUS_M, GRAVITY_MPS2, NET_HEIGHT_M
-from robots.trajectory import hermite
 from ttbot.config import check, check_positive, check_range
 from ttbot.errors import PlanningError
+from ttbot.hermite import hermite
 
 FloatArray = NDArray[np.float64]
 
@@ -178,7 +178,7 @@ class Shot(NamedTuple):
 
 
 def _hermite_u(a0: float, a1: float, b0: float, b1: float) -> float:
-    """Where in [0, 1] the cubic Hermite curve (`robots.trajectory.hermite`) of end values a0, a1 and
+    """Where in [0, 1] the cubic Hermite curve (`ttbot.hermite.hermite`) of end values a0, a1 and
     end slopes b0, b1 (per unit of u) crosses zero, a0 and a1 of opposite signs (regula falsi)."""
     lo, hi, flo, fhi = 0.0, 1.0, a0, a1
     u = 0.5

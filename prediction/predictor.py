@@ -32,6 +32,7 @@ from prediction.physics import PhysicsConfig, Rollout, rollout
 from prediction.types import BallPrediction, BallState
 from ttbot.config import check, check_range
 from ttbot.errors import ConfigError
+from ttbot.hermite import hermite
 
 FloatArray = NDArray[np.float64]
 WEIGHTS_DIR = Path(__file__).parent / "weights"
@@ -97,8 +98,8 @@ class Track:
         self.bounce_t, self.bounce_pos = bounce_t, bounce_pos
 
     def at(self, t: float) -> FloatArray:
-        """Position at absolute time `t` [s] [m]: cubic Hermite interpolation of the samples' positions and
-        velocities (exact to O(dt^4)); held at the ends."""
+        """Position at absolute time `t` [s] [m]: cubic Hermite interpolation (`ttbot.hermite`) of the
+        samples' positions and velocities (exact to O(dt^4)); held at the ends."""
         ts = self.times
         if t <= ts[0]:
             return self.pos[0].copy()
@@ -107,9 +108,7 @@ class Track:
         j = int(np.searchsorted(ts, t, side="right")) - 1
         h = ts[j + 1] - ts[j]
         u = (t - ts[j]) / h
-        h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
-        h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
-        return h00 * self.pos[j] + h10 * h * self.vel[j] + h01 * self.pos[j + 1] + h11 * h * self.vel[j + 1]
+        return hermite(u, h, self.pos[j], self.vel[j], self.pos[j + 1], self.vel[j + 1])
 
     def crossing(self, x_plane: float) -> tuple[float, FloatArray]:
         """First crossing of x = x_plane moving toward -x: time [s] and centre [m], NaN if none."""

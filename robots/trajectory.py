@@ -12,42 +12,25 @@ joint, the lowest and highest position and the fastest speed of that
 interpolated path, exactly: it is what the safety layer checks the limits
 on, the path the drivers follow rather than its samples alone.
 
-`hermite` and `hermite_rate` are the cubic Hermite curve and its time
-derivative, the one interpolation of a state (position, velocity) between two
-samples that `robots` and `planning` use: `sample`, `positions` (many times at
-once, for the safety layer's keep-out checks), and the planner's outgoing ball
-flight between its RK4 steps.
+The interpolation is `ttbot.hermite`'s cubic Hermite curve and its time
+derivative: `sample`, and `positions` (many times at once, for the safety
+layer's keep-out checks).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, NamedTuple, TypeVar
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ttbot.arrays import checked_frozen_array
 from ttbot.errors import RobotError
+from ttbot.hermite import hermite, hermite_rate
 
 FloatArray = NDArray[np.float64]
-Value = TypeVar("Value", float, FloatArray)
-
-
-def hermite(u: Any, h: Any, p0: Value, v0: Value, p1: Value, v1: Value) -> Value:
-    """The cubic Hermite curve from (p0, v0) to (p1, v1) over a step of `h` [s], at the fraction `u`
-    of the step (0 <= u <= 1): h00 p0 + h10 h v0 + h01 p1 + h11 h v1 with the Hermite basis
-    h00 = 2u^3 - 3u^2 + 1, h10 = u^3 - 2u^2 + u, h01 = -2u^3 + 3u^2, h11 = u^3 - u^2. Floats, or
-    arrays that broadcast (per time, per joint or axis); `h = 1` takes the slopes per unit of u."""
-    h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
-    return h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1  # type: ignore[no-any-return]
-
-
-def hermite_rate(u: Any, h: Any, p0: Value, v0: Value, p1: Value, v1: Value) -> Value:
-    """The time derivative [/s] of `hermite` at the same point."""
-    d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
-    return (d00 * p0 + d01 * p1) / h + d10 * v0 + d11 * v1
 
 
 def _frozen(a: ArrayLike, shape: tuple[int, ...] | None = None, name: str = "array") -> FloatArray:
