@@ -15,25 +15,16 @@ these definitions and prints each camera's coverage.
 
 from __future__ import annotations
 
-import itertools
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from perception.camera import Camera
-from perception.rig import RIGS_DIR, Rig, save_rig
+from perception.rig import RIGS_DIR, Rig, robot_half_grid, save_rig
 
 FloatArray = NDArray[np.float64]
 BALL_RADIUS_M = 0.020  # [m]
-
-
-def robot_half_grid(n: int = 12) -> FloatArray:
-    """Ball centres [m] (N, 3) on a grid over the robot's half, 2 cm to 50 cm above the surface."""
-    xs = np.linspace(-1.37, 0.0, n)
-    ys = np.linspace(-0.80, 0.80, n)
-    zs = np.linspace(0.02, 0.50, max(2, n // 2))
-    return np.array(list(itertools.product(xs, ys, zs)))
 
 
 class Coverage(NamedTuple):

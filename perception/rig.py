@@ -23,19 +23,20 @@ afterwards (or used as is for relative measurements).
 
 A rig that plays must see where the robot plays the ball: `load_rig` refuses
 a rig whose stereo pairs together see less than `MIN_ROBOT_HALF_SEEN` of the
-robot's half (`perception.placement.robot_half_grid`; seen: both cameras of a
-pair have the ball's centre in their frame).
+robot's half (the points of `robot_half_grid`; seen: both cameras of a pair
+have the ball's centre in their frame).
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from perception.camera import Camera
 from ttbot.config import read_mapping
@@ -43,6 +44,15 @@ from ttbot.errors import ConfigError
 
 RIGS_DIR = Path(__file__).parent / "rigs"
 MIN_ROBOT_HALF_SEEN = 0.5  # [-]: below it most incoming balls cross the half unseen and are missed
+
+
+def robot_half_grid(n: int = 12) -> NDArray[np.float64]:
+    """Ball centres [m] (N, 3) on a grid over the robot's half, 2 cm to 50 cm above the surface."""
+    xs = np.linspace(-1.37, 0.0, n)
+    ys = np.linspace(-0.80, 0.80, n)
+    zs = np.linspace(0.02, 0.50, max(2, n // 2))
+    return np.array(list(itertools.product(xs, ys, zs)))
+
 
 _HEADER = """\
 # ttbot camera rig: cameras in OpenCV conventions, world frame of the table
@@ -178,8 +188,6 @@ def _number(data: dict[str, Any], key: str, default: float) -> float:
 
 
 def _check_coverage(rig: Rig, path: Path) -> None:
-    from perception.placement import robot_half_grid  # placement builds rigs: it imports this module
-
     if not rig.pairs:
         raise ConfigError(f"{path}: no stereo pairs; list at least one [first, second] under `pairs`")
     seen = rig.stereo_coverage(robot_half_grid())

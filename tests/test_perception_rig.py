@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from perception.placement import coverage, default_rig, robot_half_grid, three_pairs_rig
-from perception.rig import bundled_rig_path, load_rig, save_rig
+from perception.placement import coverage, default_rig, three_pairs_rig
+from perception.rig import bundled_rig_path, load_rig, robot_half_grid, save_rig
 from ttbot.errors import ConfigError
 
 DEFAULT_TEXT = bundled_rig_path().read_bytes()
