@@ -27,11 +27,11 @@ from typing import TYPE_CHECKING, Any
 import foxglove
 
 import robots
+import ttbot.recording.format as fmt
 from ttbot import __version__, messages
 from ttbot.config import check
 from ttbot.errors import ConfigError, DecodeError, TransportError
 from ttbot.messages import FrameSet
-from ttbot.recording import format as fmt
 from ttbot.recording.scene import SceneWriter
 from ttbot.transport import open_session
 

@@ -22,9 +22,9 @@ import zenoh
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
+import ttbot.recording.format as fmt
 from ttbot.errors import ConfigError, InputError, TransportError
 from ttbot.messages import Heartbeat
-from ttbot.recording import format as fmt
 from ttbot.transport import Bus
 
 

@@ -38,6 +38,7 @@ from foxglove import channels
 from foxglove import messages as fg
 from scipy.spatial.transform import Rotation
 
+import ttbot.recording.format as fmt
 from perception.observation import BallObservation
 from prediction.types import BallPrediction, BallState
 from robots.kinematics import ArmKinematics
@@ -45,7 +46,6 @@ from robots.spec import RobotSpec
 from robots.trajectory import JointState, JointTrajectory
 from sim.referee import TrialEvent
 from ttbot.messages import ArmCommand, FrameSet, Heartbeat, PlanSummary, TrialInfo
-from ttbot.recording import format as fmt
 
 BALL_DIAMETER_M = 0.04
 BLADE_DIAMETER_M = 0.15

@@ -18,12 +18,12 @@ from typing import Any
 
 import numpy as np
 
+import ttbot.recording.format as fmt
 from perception.observation import BallObservation
 from prediction.table import HALF_LENGTH_M, HALF_WIDTH_M, NET_HEIGHT_M
 from prediction.types import BallPrediction
 from ttbot.errors import InputError
 from ttbot.messages import PlanSummary
-from ttbot.recording import format as fmt
 from ttbot.recording.scene import SIGMAS, position_covariances
 
 PATHS_DRAWN = 6  # predicted paths drawn, evenly spread over the trial's predictions
