@@ -9,12 +9,14 @@ number of workers and whether the nodes are threads or OS processes.
 
 from __future__ import annotations
 
+import json
 import logging
 import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -36,6 +38,7 @@ from ttbot.workers import exit_on_sigterm, play_chunks
 
 if TYPE_CHECKING:
     from sim.trial import TrialWorld
+    from ttbot.recording.recorder import Recorder
 
 log = logging.getLogger("ttbot.trials")
 
@@ -166,8 +169,6 @@ def run_chunk(
     try:
         bus = Bus(session, prefix=prefix, loss=config.node_config(prefix).loss_model())
         if config.record or config.live:  # its own session, on the bus before the nodes
-            from ttbot.recording.recorder import trials_recorder
-
             recorder = trials_recorder(config, prefix, port, worker)
         world = _trial_world(config)
         sim = SimNode(bus, world, timeout_s=config.timeout_s, realtime=config.realtime)
@@ -194,6 +195,31 @@ def run_chunk(
         if recorder is not None:
             recorder.close()
         session.close()
+
+
+def trials_recorder(config: TrialsConfig, prefix: str, port: int | None, worker: int) -> Recorder:
+    """The recorder of one `run_chunk` worker (`ttbot trials --record DIR` / `--live`): every key under the
+    worker's `prefix`, into `DIR/trials-w<worker>.mcap`, served live on `live_port + worker`; it connects
+    to the simulator's session on loopback `port` (or opens from the trials' Zenoh config)."""
+    from ttbot.recording.recorder import Recorder, RecorderConfig  # foxglove, mcap: only when recording
+
+    rc = RecorderConfig(
+        keys=f"{prefix}/**",
+        out=str(Path(config.record) / f"trials-w{worker}.mcap") if config.record else "",
+        live=config.live,
+        live_port=config.live_port + worker if config.live_port else 0,
+        robot=config.robot,
+        image_every=config.image_every,
+        raw_images=config.record_images,
+    )
+    node_config: NodeConfig = config.node_config(prefix)
+    metadata = {
+        "worker": str(worker),
+        "trials_config": json.dumps(asdict(config)),
+        "node_config": json.dumps(asdict(node_config)),
+    }
+    connect = [f"tcp/127.0.0.1:{port}"] if port is not None else []
+    return Recorder(rc, zenoh_config=config.zenoh_config or None, connect=connect, metadata=metadata)
 
 
 def _play(

@@ -12,7 +12,6 @@ same queue, so the file is written by one thread in one order.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import queue
 import sys
@@ -20,7 +19,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -38,7 +37,6 @@ from ttbot.transport import open_session
 if TYPE_CHECKING:
     from sim.trial import TrialWorld
     from ttbot.nodes.sim_node import TrialRecord
-    from ttbot.trials import TrialsConfig
 
 LIVE_HOST = "127.0.0.1"  # the Foxglove WebSocket server serves this machine only
 SETTLE_MAX_S = 5.0  # closing waits at most this long for the traffic to settle [s]
@@ -298,28 +296,3 @@ class _LogHandler(logging.Handler):
 
     def emit(self, record: logging.LogRecord) -> None:
         self.sink.put(("log", time.time_ns(), record))
-
-
-def trials_recorder(config: TrialsConfig, prefix: str, port: int | None, worker: int) -> Recorder:
-    """The recorder of one `run_chunk` worker (`ttbot trials --record DIR` / `--live`): every key under the
-    worker's `prefix`, into `DIR/trials-w<worker>.mcap`, served live on `live_port + worker`; it connects
-    to the simulator's session on loopback `port` (or opens from the trials' Zenoh config)."""
-    from ttbot.nodes.config import NodeConfig
-
-    rc = RecorderConfig(
-        keys=f"{prefix}/**",
-        out=str(Path(config.record) / f"trials-w{worker}.mcap") if config.record else "",
-        live=config.live,
-        live_port=config.live_port + worker if config.live_port else 0,
-        robot=config.robot,
-        image_every=config.image_every,
-        raw_images=config.record_images,
-    )
-    node_config: NodeConfig = config.node_config(prefix)
-    metadata = {
-        "worker": str(worker),
-        "trials_config": json.dumps(asdict(config)),
-        "node_config": json.dumps(asdict(node_config)),
-    }
-    connect = [f"tcp/127.0.0.1:{port}"] if port is not None else []
-    return Recorder(rc, zenoh_config=config.zenoh_config or None, connect=connect, metadata=metadata)
