@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 
 from prediction.table import BALL_RADIUS_M
 from sim.ball import Ball
-from sim.referee import Referee, TrialEvent
+from sim.referee import EventKind, Referee, TrialEvent
 from sim.world import World, build_world
 from sim.world_config import WorldConfig
 from ttbot.errors import ConfigError
@@ -123,7 +123,8 @@ def _over(stop_at: str, bounce_t: float, referee: Referee) -> bool:
     `bounce_t` [s] known), or once the ball touched the floor or left the volume ("dead")."""
     if stop_at == "first_bounce" and not np.isnan(bounce_t):
         return True
-    return stop_at == "dead" and bool(referee.events) and referee.events[-1].kind in ("floor", "out")
+    dead = (EventKind.FLOOR, EventKind.OUT)
+    return stop_at == "dead" and bool(referee.events) and referee.events[-1].kind in dead
 
 
 def first_bounce_record(ball: Ball, config: WorldConfig | None = None, horizon_s: float = 3.0) -> dict:
@@ -137,10 +138,11 @@ def first_bounce_record(ball: Ball, config: WorldConfig | None = None, horizon_s
             "bounce_t": round(flight.first_bounce_t, 6),
             "bounce_pos": [round(float(v), 6) for v in flight.first_bounce_pos],
         }
-    first = next((e.kind for e in flight.events if e.kind in ("floor", "out", "net")), None)
-    reason = {
-        "floor": "the ball reaches the floor without touching the table",
-        "out": "the ball leaves the playing volume without touching the table",
-        "net": "the ball hits the net and never touches the table",
-    }.get(first or "", f"no table contact within {horizon_s} s")
+    reasons = {
+        EventKind.FLOOR: "the ball reaches the floor without touching the table",
+        EventKind.OUT: "the ball leaves the playing volume without touching the table",
+        EventKind.NET: "the ball hits the net and never touches the table",
+    }
+    first = next((e.kind for e in flight.events if e.kind in reasons), None)
+    reason = reasons[first] if first is not None else f"no table contact within {horizon_s} s"
     return {"bounce_t": None, "reason": reason}

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from sim.ball import Ball
 from sim.flight import fly
+from sim.referee import EventKind
 from ttbot.config import check
 from ttbot.errors import ConfigError
 
@@ -146,15 +147,15 @@ def _refine(
     bounce on the server's half and kept only where its next bounce, with no net touched, is on the
     robot's half (`_legal_serve`).
     """
-    aimed = "bounce_opponent" if serve else "bounce_robot"
+    aimed = EventKind.BOUNCE_OPPONENT if serve else EventKind.BOUNCE_ROBOT
     # what a miss of the aimed bounce says: a ball that first meets these was launched too low
-    short = ("floor",) if serve else ("net", "bounce_opponent")
+    short = (EventKind.FLOOR,) if serve else (EventKind.NET, EventKind.BOUNCE_OPPONENT)
 
     def shoot(elev: float, azim: float) -> tuple[Ball, float, FloatArray | None]:
         vel = _velocity(speed, elev, azim)
         ball = Ball(pos=start, vel=vel, spin=spin_vector(kind, rate, vel, side), spin_type=kind)
         flight = fly(ball, duration_s=2.0, sample_dt_s=0.05, stop_at="first_bounce")
-        first = flight.events[0].kind if flight.events else "none"
+        first = flight.events[0].kind if flight.events else None
         if first == aimed:
             along = float(np.dot(flight.first_bounce_pos[:2] - start[:2], direction))
             return ball, along, flight.first_bounce_pos
@@ -192,7 +193,7 @@ def _legal_serve(ball: Ball) -> bool:
     net and bounces on the robot's half within `ROBOT_BOUNCE_X_M` (the robot's hitting room)."""
     flight = fly(ball, duration_s=2.0, sample_dt_s=0.05, stop_at="dead")
     kinds = [e.kind for e in flight.events]
-    if kinds[:2] != ["bounce_opponent", "bounce_robot"]:
+    if kinds[:2] != [EventKind.BOUNCE_OPPONENT, EventKind.BOUNCE_ROBOT]:
         return False
     return ROBOT_BOUNCE_X_M[0] <= flight.events[1].pos[0] <= ROBOT_BOUNCE_X_M[1]
 

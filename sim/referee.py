@@ -26,13 +26,42 @@ Outcomes (DESIGN.md "Trials and their outcome"):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from prediction.table import FLOOR_Z_M
 
-OUTCOMES = ("returned", "hit_net", "hit_out", "missed", "invalid_incoming")
+
+class Outcome(StrEnum):
+    """A trial's outcome (the module docstring), its value the name the reports and files carry."""
+
+    RETURNED = "returned"
+    HIT_NET = "hit_net"
+    HIT_OUT = "hit_out"
+    MISSED = "missed"
+    INVALID_INCOMING = "invalid_incoming"
+
+
+HIT_OUTCOMES = (Outcome.RETURNED, Outcome.HIT_NET, Outcome.HIT_OUT)  # a hit: any racket contact
+
+
+class EventKind(StrEnum):
+    """The kind of a ball's event (the module docstring), its value the name the messages and files
+    carry."""
+
+    BOUNCE_ROBOT = "bounce_robot"
+    BOUNCE_OPPONENT = "bounce_opponent"
+    NET = "net"
+    RACKET = "racket"
+    ARM = "arm"
+    FLOOR = "floor"
+    OUT = "out"
+
+
+# the ball meets the table or the floor, or leaves the volume: each ends one of its flights
+_LANDINGS = (EventKind.BOUNCE_ROBOT, EventKind.BOUNCE_OPPONENT, EventKind.FLOOR, EventKind.OUT)
 PLAY_VOLUME_M = ((-5.0, 5.0), (-4.0, 4.0), (FLOOR_Z_M - 0.1, 6.0))  # x, y, z bounds [m]
 
 
@@ -41,19 +70,19 @@ class TrialEvent:
     """One event of a ball's life: time [s], kind, ball-contact position [m] (world frame)."""
 
     t: float
-    kind: str
+    kind: EventKind
     pos: tuple[float, float, float]
 
 
-def classify(geom_name: str, contact_pos: NDArray[np.float64]) -> str:
+def classify(geom_name: str, contact_pos: NDArray[np.float64]) -> EventKind:
     """The event kind for a ball contact with geom `geom_name` at `contact_pos` [m]."""
     if geom_name == "table":
-        return "bounce_robot" if contact_pos[0] < 0 else "bounce_opponent"
+        return EventKind.BOUNCE_ROBOT if contact_pos[0] < 0 else EventKind.BOUNCE_OPPONENT
     if geom_name in ("net", "floor"):
-        return geom_name
+        return EventKind(geom_name)
     if geom_name.startswith("racket"):
-        return "racket"
-    return "arm"
+        return EventKind.RACKET
+    return EventKind.ARM
 
 
 class Referee:
@@ -66,8 +95,8 @@ class Referee:
 
     def __init__(self) -> None:
         self.events: list[TrialEvent] = []
-        self.outcome: str | None = None
-        self._touching: set[str] = set()
+        self.outcome: Outcome | None = None
+        self._touching: set[EventKind] = set()
 
     @property
     def done(self) -> bool:
@@ -79,27 +108,27 @@ class Referee:
         """Whether the ball is a serve: its first table bounce, before any racket contact, was on the
         opponent's half (False while it has not bounced)."""
         for e in self.events:
-            if e.kind in ("racket", "bounce_robot", "floor", "out"):
+            if e.kind in (EventKind.RACKET, EventKind.BOUNCE_ROBOT, EventKind.FLOOR, EventKind.OUT):
                 return False
-            if e.kind == "bounce_opponent":
+            if e.kind == EventKind.BOUNCE_OPPONENT:
                 return True
         return False
 
     @property
     def hit_time(self) -> float | None:
         """Time of the first racket contact [s], if any."""
-        return next((e.t for e in self.events if e.kind == "racket"), None)
+        return next((e.t for e in self.events if e.kind == EventKind.RACKET), None)
 
     def observe(self, t: float, contacts: list[tuple[str, NDArray[np.float64]]], ball_pos: ArrayLike) -> None:
         """Record the contacts that began this step and update the outcome."""
-        now: dict[str, NDArray[np.float64]] = {}
+        now: dict[EventKind, NDArray[np.float64]] = {}
         for name, pos in contacts:
             now.setdefault(classify(name, pos), pos)
         new = [(k, p) for k, p in now.items() if k not in self._touching]
         self._touching = set(now)
         p = np.asarray(ball_pos, dtype=np.float64)
         if any(not lo <= v <= hi for v, (lo, hi) in zip(p, PLAY_VOLUME_M, strict=True)):
-            new.append(("out", p))
+            new.append((EventKind.OUT, p))
         for kind, pos in new:
             if self.outcome is None:
                 self.events.append(TrialEvent(t, kind, (float(pos[0]), float(pos[1]), float(pos[2]))))
@@ -109,32 +138,35 @@ class Referee:
         """Close the trial when the time limit passes with the rally undecided."""
         if self.outcome is None:
             hit = self.hit_time is not None
-            legal = any(e.kind == "bounce_robot" for e in self.events)
-            self.outcome = "hit_out" if hit else ("missed" if legal else "invalid_incoming")
+            legal = any(e.kind == EventKind.BOUNCE_ROBOT for e in self.events)
+            self.outcome = Outcome.HIT_OUT if hit else (Outcome.MISSED if legal else Outcome.INVALID_INCOMING)
 
-    def _decide(self) -> str | None:
+    def _decide(self) -> Outcome | None:
         kinds = [e.kind for e in self.events]
         # incoming phase: everything before the first racket contact
-        first_hit = kinds.index("racket") if "racket" in kinds else None
+        first_hit = kinds.index(EventKind.RACKET) if EventKind.RACKET in kinds else None
         incoming = kinds if first_hit is None else kinds[:first_hit]
-        bounces = [k for k in incoming if k in ("bounce_robot", "bounce_opponent", "floor", "out")]
+        bounces = [k for k in incoming if k in _LANDINGS]
         own = int(self.serve)  # a serve's bounce on its own half comes first
         if own and len(bounces) > 1:
-            if bounces[1] != "bounce_robot" or "net" in incoming[: incoming.index("bounce_robot")]:
-                return "invalid_incoming"  # a fault, or a let
+            if (
+                bounces[1] != EventKind.BOUNCE_ROBOT
+                or EventKind.NET in incoming[: incoming.index(EventKind.BOUNCE_ROBOT)]
+            ):
+                return Outcome.INVALID_INCOMING  # a fault, or a let
         if first_hit is None:
             if len(bounces) <= own:
-                return "missed" if "arm" in incoming else None
-            if bounces[own] != "bounce_robot":
-                return "invalid_incoming"
-            return "missed" if len(bounces) > own + 1 or "arm" in incoming else None
-        if len(bounces) <= own or bounces[own] != "bounce_robot":
+                return Outcome.MISSED if EventKind.ARM in incoming else None
+            if bounces[own] != EventKind.BOUNCE_ROBOT:
+                return Outcome.INVALID_INCOMING
+            return Outcome.MISSED if len(bounces) > own + 1 or EventKind.ARM in incoming else None
+        if len(bounces) <= own or bounces[own] != EventKind.BOUNCE_ROBOT:
             # touched before its legal bounce: a volley if it was heading for the robot's half
-            return "missed"
+            return Outcome.MISSED
         after = kinds[first_hit + 1 :]
         for k in after:
-            if k == "bounce_opponent":
-                return "returned"
-            if k in ("bounce_robot", "floor", "out", "arm"):
-                return "hit_net" if "net" in after[: after.index(k)] else "hit_out"
+            if k == EventKind.BOUNCE_OPPONENT:
+                return Outcome.RETURNED
+            if k in (EventKind.BOUNCE_ROBOT, EventKind.FLOOR, EventKind.OUT, EventKind.ARM):
+                return Outcome.HIT_NET if EventKind.NET in after[: after.index(k)] else Outcome.HIT_OUT
         return None

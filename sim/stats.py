@@ -1,8 +1,8 @@
 """Statistics of trial outcomes: rates with 95 % Wilson score intervals, and percentiles.
 
-A trial's outcome is one of `sim.referee.OUTCOMES`. `invalid_incoming` trials are counted but
-left out of the rates (DESIGN.md "Trials and their outcome"); a hit is any racket contact
-(`returned`, `hit_net`, `hit_out`).
+A trial's outcome is a `sim.referee.Outcome`. `invalid_incoming` trials are counted but left out
+of the rates (DESIGN.md "Trials and their outcome"); a hit is any racket contact
+(`sim.referee.HIT_OUTCOMES`: `returned`, `hit_net`, `hit_out`).
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-HIT_OUTCOMES = ("returned", "hit_net", "hit_out")
+from sim.referee import HIT_OUTCOMES, Outcome
+
 Z95 = 1.959964  # the standard normal's 97.5 % quantile
 
 
@@ -32,16 +33,16 @@ def percentile(values: Sequence[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if len(values) else None
 
 
-def rates(outcomes: Sequence[str]) -> dict[str, Any]:
+def rates(outcomes: Sequence[Outcome]) -> dict[str, Any]:
     """Counts, hit and return rates (None without a counted trial) and their Wilson intervals."""
-    counted = [o for o in outcomes if o != "invalid_incoming"]
+    counted = [o for o in outcomes if o != Outcome.INVALID_INCOMING]
     n = len(counted)
     hits = sum(o in HIT_OUTCOMES for o in counted)
-    returned = sum(o == "returned" for o in counted)
+    returned = sum(o == Outcome.RETURNED for o in counted)
     return {
         "n": len(outcomes),
         "counted": n,
-        "invalid_incoming": len(outcomes) - n,
+        Outcome.INVALID_INCOMING.value: len(outcomes) - n,
         "hit_rate": hits / n if n else None,
         "return_rate": returned / n if n else None,
         "hit_rate_ci95": list(wilson(hits, n)),

@@ -7,6 +7,7 @@ import pytest
 
 from sim.flight import fly
 from sim.launcher import DISTRIBUTIONS, launch
+from sim.referee import EventKind
 from ttbot.errors import ConfigError
 
 
@@ -21,7 +22,10 @@ def test_balls_leave_toward_the_robot_and_bounce_on_its_half(name):
         assert dist.speed_mps[0] - 1e-9 <= ball.speed <= dist.speed_mps[1] + 1e-9
         assert ball.spin_rate <= dist.spin_radps[1] + 1e-9
         kinds = [e.kind for e in fly(ball, stop_at="dead").events]
-        assert kinds[:2] == ["bounce_opponent", "bounce_robot"] if dist.serve else kinds[0] == "bounce_robot"
+        if dist.serve:
+            assert kinds[:2] == [EventKind.BOUNCE_OPPONENT, EventKind.BOUNCE_ROBOT]
+        else:
+            assert kinds[0] == EventKind.BOUNCE_ROBOT
 
 
 def test_same_seed_same_balls_other_seed_other_balls():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from sim.referee import Outcome
 from sim.stats import percentile, rates, wilson
 
 
@@ -17,11 +18,11 @@ def test_wilson_interval():
 
 def test_rates_leave_invalid_balls_out_and_count_every_racket_contact_as_a_hit():
     """Of 5 outcomes one is invalid: 4 counted, 3 hits (returned, hit_net, hit_out), 1 returned."""
-    r = rates(["returned", "hit_net", "hit_out", "missed", "invalid_incoming"])
-    assert (r["n"], r["counted"], r["invalid_incoming"]) == (5, 4, 1)
+    r = rates(list(Outcome))
+    assert (r["n"], r["counted"], r[Outcome.INVALID_INCOMING]) == (5, 4, 1)
     assert r["hit_rate"] == 0.75 and r["return_rate"] == 0.25
     assert r["return_rate_ci95"] == list(wilson(1, 4))
-    empty = rates(["invalid_incoming"])
+    empty = rates([Outcome.INVALID_INCOMING])
     assert empty["counted"] == 0 and empty["hit_rate"] is None and empty["return_rate"] is None
 
 

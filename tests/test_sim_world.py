@@ -14,6 +14,7 @@ from prediction.table import BALL_RADIUS_M
 from sim.ball import Ball
 from sim.flight import fly
 from sim.launcher import launch
+from sim.referee import EventKind
 from sim.world import World, build_world
 from sim.world_config import WorldConfig, mean_restitution, sample_ball
 from ttbot.errors import ConfigError
@@ -122,7 +123,7 @@ def throw(
     the 10 ms the share is measured over and Euler against RK4)."""
     ball = Ball(pos=np.array(pos, float), vel=np.array(vel, float), spin=np.array(spin, float))
     flight = fly(ball, duration_s=0.8, sample_dt_s=0.001, stop_at="none")
-    assert flight.events[0].kind == "bounce_robot"
+    assert flight.events[0].kind == EventKind.BOUNCE_ROBOT
     i = int(np.searchsorted(flight.times, flight.first_bounce_t))
     kept = flight.vel[i + 8, 0] / flight.vel[i - 2, 0]  # share of the speed along x kept by the bounce
     roll = ph.rollout(ball.pos, ball.vel, ball.spin, duration_s=0.8)
@@ -186,10 +187,10 @@ def test_no_tunnelling_at_25_mps(target):
     flight = fly(ball, duration_s=0.1, sample_dt_s=0.001, stop_at="none")
     kinds = [e.kind for e in flight.events]
     if target == "table":
-        assert kinds[0] == "bounce_opponent"
+        assert kinds[0] == EventKind.BOUNCE_OPPONENT
         assert flight.pos[:, 2].min() > -0.03
     else:
-        assert kinds[0] == "net"
+        assert kinds[0] == EventKind.NET
         assert flight.pos[:, 0].min() > -0.03
 
 

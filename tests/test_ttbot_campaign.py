@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from sim.ball import Ball
+from sim.referee import EventKind, Outcome
 from ttbot.campaign import (
     TrialStore,
     cell_id,
@@ -131,8 +132,11 @@ def sample_record() -> TrialRecord:
         index=3,
         ball=Ball(pos=[1.5, 0.1, 0.3], vel=[-5.0, 0.2, 1.0], spin=[0.0, -150.0, 0.0], target=[0.9, 0.1]),
         target=(0.9, 0.1),
-        outcome="returned",
-        events=[(0.1 + 0.2, "bounce_robot", (-0.5, 0.1, 0.02)), (0.71, "racket", (-1.5, 0.1, 0.3))],
+        outcome=Outcome.RETURNED,
+        events=[
+            (0.1 + 0.2, EventKind.BOUNCE_ROBOT, (-0.5, 0.1, 0.02)),
+            (0.71, EventKind.RACKET, (-1.5, 0.1, 0.3)),
+        ],
         hit_time=0.71,
         landing=(0.8, 1 / 3),
         planned_hit=(-1.5, 0.1, 0.3),
@@ -154,6 +158,10 @@ def test_a_trial_record_round_trips_exactly_through_json():
     back = record_from_dict(json.loads(json.dumps(record_to_dict(record))))
     assert record_to_dict(back) == record_to_dict(record)
     assert back.target == record.target and back.events == record.events and back.landing == record.landing
+    # the outcome and the event kinds come back as the enums, not as their names
+    assert back.outcome is Outcome.RETURNED
+    assert [k for _, k, _ in back.events] == [EventKind.BOUNCE_ROBOT, EventKind.RACKET]
+    assert all(type(k) is EventKind for _, k, _ in back.events)
     np.testing.assert_array_equal(back.ball.spin, record.ball.spin)
     assert back.realtime == record.realtime and back.landing_error_m == record.landing_error_m
 

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from perception.observation import BallObservation
 from prediction.types import BallPrediction, BallState
 from robots.trajectory import JointState, JointTrajectory
-from sim.referee import TrialEvent
+from sim.referee import EventKind, TrialEvent
 from ttbot.errors import DecodeError
 from ttbot.messages import (
     SCHEMAS,
@@ -109,7 +109,7 @@ any_message = st.one_of(
     trajectories(),
     joint_states(),
     framesets(),
-    st.builds(TrialEvent, t=finite, kind=names, pos=st.tuples(finite, finite, finite)),
+    st.builds(TrialEvent, t=finite, kind=st.sampled_from(EventKind), pos=st.tuples(finite, finite, finite)),
     st.builds(Heartbeat, t=finite, node=names, seq=st.integers(0, 99), status=names),
     st.builds(
         Ack, t=finite, seq=st.integers(0, 99), trial=st.integers(0, 99), node=names, has_data=st.booleans()
@@ -211,3 +211,17 @@ def test_payload_is_compact():
     """An observation is under 150 bytes on the wire."""
     obs = BallObservation(t=1.0, seq=1, xyz=[0, 0, 0.1], cov=np.eye(3), cameras=("left", "right"))
     assert len(encode(obs)) < 150
+
+
+def test_a_trial_event_carries_its_kind_as_its_name():
+    """A referee event's kind crosses the wire as its name (u16 length + UTF-8), the bytes it always had,
+    and comes back as the `EventKind`; a name that is no kind is refused."""
+    event = TrialEvent(0.5, EventKind.BOUNCE_ROBOT, (-0.5, 0.1, 0.02))
+    payload = encode(event)
+    assert payload.hex() == (
+        "54540501000000000000e03f0c00626f756e63655f726f626f74000000000000e0bf9a9999999999b93f7b14ae47e17a943f"
+    )
+    back = decode(payload, TrialEvent)
+    assert back == event and type(back.kind) is EventKind
+    with pytest.raises(DecodeError, match="EventKind"):
+        decode(payload.replace(b"bounce_robot", b"bounce_rabot"))

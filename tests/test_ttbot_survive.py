@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from sim.launcher import launch
+from sim.referee import EventKind, Outcome
 from ttbot.nodes.sim_node import TrialRecord
 from ttbot.report import print_table, write_report
 from ttbot.trial_stats import summarize
@@ -212,12 +213,16 @@ def test_ctrl_c_stops_a_run_at_once_in_one_line(tmp_path):
     assert not left, [cmdline(p) for p in left]
 
 
-def result(outcomes: list[str], reason: str | None = None) -> TrialsResult:
+def result(outcomes: list[Outcome], reason: str | None = None) -> TrialsResult:
     """A result of trials with these outcomes (as the simulator records them), incomplete with `reason`."""
     balls = launch("amateur", len(outcomes), 0)
     records = [
         TrialRecord(
-            index=i + 1, ball=b, target=(0.9, 0.0), outcome=o, events=[(0.5, "bounce_robot", (-0.5, 0, 0))]
+            index=i + 1,
+            ball=b,
+            target=(0.9, 0.0),
+            outcome=o,
+            events=[(0.5, EventKind.BOUNCE_ROBOT, (-0.5, 0, 0))],
         )
         for i, (b, o) in enumerate(zip(balls, outcomes, strict=True))
     ]
@@ -233,7 +238,7 @@ def test_an_interrupted_report_leaves_the_last_one_as_it_was(tmp_path, monkeypat
     import matplotlib.figure
 
     folder = tmp_path / "report"
-    write_report(result(["returned", "missed"]), folder)
+    write_report(result([Outcome.RETURNED, Outcome.MISSED]), folder)
     before = {f.name: f.read_bytes() for f in folder.iterdir()}
     assert set(before) == {
         "summary.json",
@@ -252,12 +257,12 @@ def test_an_interrupted_report_leaves_the_last_one_as_it_was(tmp_path, monkeypat
 
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        write_report(result(["missed", "missed"]), folder)
+        write_report(result([Outcome.MISSED, Outcome.MISSED]), folder)
     assert {f.name: f.read_bytes() for f in folder.iterdir() if f.name != "notes.txt"} == before
     assert [p.name for p in tmp_path.iterdir()] == ["report"]
     monkeypatch.undo()
-    write_report(result(["missed", "missed"]), folder)
-    assert json.loads((folder / "summary.json").read_text())["outcomes"]["missed"] == 2
+    write_report(result([Outcome.MISSED, Outcome.MISSED]), folder)
+    assert json.loads((folder / "summary.json").read_text())["outcomes"][Outcome.MISSED] == 2
     assert (folder / "notes.txt").read_text() == "the user's"
     assert [p.name for p in tmp_path.iterdir()] == ["report"]
 

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from prediction.table import HALF_LENGTH_M, HALF_WIDTH_M
-from sim.referee import OUTCOMES
+from sim.referee import EventKind, Outcome
 from ttbot.nodes.sim_node import TrialRecord
 from ttbot.trial_stats import ON_TARGET_M
 from ttbot.trials import TrialsResult
@@ -35,7 +35,7 @@ def _rate(s: dict[str, Any], key: str, what: str = "") -> str:
 def print_table(s: dict[str, Any]) -> None:
     """The outcome rates as a plain-text table."""
     rows = [
-        ("trials", f"{s['n']} ({s['counted']} counted, {s['invalid_incoming']} invalid incoming)"),
+        ("trials", f"{s['n']} ({s['counted']} counted, {s[Outcome.INVALID_INCOMING]} invalid incoming)"),
         *(
             [("INCOMPLETE", f"{s['n']} of {s['n_planned']} played: {s['incomplete_reason']}")]
             if s.get("incomplete")
@@ -192,7 +192,7 @@ def _landing_plot(recs: list[TrialRecord], path: Path) -> None:
     )
     ax.plot([0, 0], [-0.915, 0.915], color="k", lw=3, label="net")
     ax.plot([-HALF_LENGTH_M, HALF_LENGTH_M], [0, 0], color="w", lw=0.8)
-    colours = {"returned": "#2ca02c", "hit_out": "#d62728", "hit_net": "#ff7f0e"}
+    colours = {Outcome.RETURNED: "#2ca02c", Outcome.HIT_OUT: "#d62728", Outcome.HIT_NET: "#ff7f0e"}
     for outcome, colour in colours.items():
         firsts = []
         for r in recs:
@@ -201,7 +201,8 @@ def _landing_plot(recs: list[TrialRecord], path: Path) -> None:
             after = [
                 e
                 for e in r.events
-                if e[0] > r.hit_time and e[1] in ("bounce_opponent", "bounce_robot", "floor")
+                if e[0] > r.hit_time
+                and e[1] in (EventKind.BOUNCE_OPPONENT, EventKind.BOUNCE_ROBOT, EventKind.FLOOR)
             ]
             if after:
                 firsts.append(after[0][2])
@@ -243,7 +244,7 @@ def _outcomes_plot(recs: list[TrialRecord], path: Path) -> None:
         rows = [(k, rs) for k, rs in rows if rs]
         bottom = np.zeros(len(rows))
         for outcome, colour in zip(
-            OUTCOMES, ("#2ca02c", "#ff7f0e", "#d62728", "#7f7f7f", "#c7c7c7"), strict=True
+            Outcome, ("#2ca02c", "#ff7f0e", "#d62728", "#7f7f7f", "#c7c7c7"), strict=True
         ):
             share = np.array([sum(r.outcome == outcome for r in rs) / len(rs) for _, rs in rows])
             ax.bar([k for k, _ in rows], share, bottom=bottom, color=colour, label=outcome)

@@ -9,7 +9,7 @@ from dataclasses import asdict
 from typing import TYPE_CHECKING, Any
 
 from sim import stats
-from sim.referee import OUTCOMES
+from sim.referee import Outcome
 
 if TYPE_CHECKING:
     from ttbot.nodes.sim_node import TrialRecord
@@ -25,7 +25,7 @@ def summarize(
     slowest worker's, once its world and nodes are up): `trials_per_s` is the throughput, set-up
     excluded; `wall_s` (added by `run_trials`) includes it."""
     outcomes = Counter(r.outcome for r in records)
-    valid = [r for r in records if r.outcome != "invalid_incoming"]
+    valid = [r for r in records if r.outcome != Outcome.INVALID_INCOMING]
     landing = [r.landing_error_m for r in valid if r.landing_error_m is not None]
     on_target = sum(1 for e in landing if e <= ON_TARGET_M)
     pred_err = [r.prediction_error_at_hit_mm for r in valid if r.prediction_error_at_hit_mm is not None]
@@ -36,7 +36,7 @@ def summarize(
         **overall,
         "on_target_rate": on_target / len(valid) if valid else None,
         "landing_error_m_median": stats.percentile(landing, 50),
-        "outcomes": {k: outcomes.get(k, 0) for k in OUTCOMES},
+        "outcomes": {o.value: outcomes.get(o, 0) for o in Outcome},
         **{
             kind: stats.rates([r.outcome for r in records if r.serve == (kind == "serves")])
             for kind in ("serves", "rally")

@@ -16,6 +16,7 @@ from typing import IO, Any
 import numpy as np
 
 from sim.ball import Ball
+from sim.referee import EventKind, Outcome
 from ttbot.campaign.grid import Cell
 from ttbot.errors import InputError
 from ttbot.nodes.sim_node import RealtimeCounts, TrialRecord
@@ -40,7 +41,8 @@ def record_from_dict(data: dict[str, Any]) -> TrialRecord:
     d["ball"] = Ball(**d["ball"])
     d["realtime"] = RealtimeCounts(**d["realtime"]) if d.get("realtime") is not None else None
     d["target"] = tuple(d["target"])
-    d["events"] = [(t, kind, tuple(pos)) for t, kind, pos in d["events"]]
+    d["outcome"] = Outcome(d["outcome"])
+    d["events"] = [(t, EventKind(kind), tuple(pos)) for t, kind, pos in d["events"]]
     d["prediction_errors"] = [tuple(e) for e in d["prediction_errors"]]
     for key in ("landing", "planned_hit"):
         d[key] = tuple(d[key]) if d[key] is not None else None

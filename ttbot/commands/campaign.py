@@ -140,7 +140,7 @@ def print_table(summary: dict[str, Any]) -> None:
 
 def write_table(summary: dict[str, Any], folder: Path) -> None:
     """campaign.json (the `--json` object) and campaign.csv (one row per cell) in `folder`."""
-    from sim.referee import OUTCOMES
+    from sim.referee import Outcome
 
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "campaign.json").write_text(json.dumps(summary, indent=2))
@@ -154,11 +154,11 @@ def write_table(summary: dict[str, Any], folder: Path) -> None:
                 *[f"config.{k}" for k in options],
                 "n",
                 "counted",
-                "invalid_incoming",
+                Outcome.INVALID_INCOMING,
                 *[f"{r}{s}" for r in RATES for s in ("", "_ci95_lo", "_ci95_hi")],
                 *COLUMNS,
                 "messages_lost",
-                *OUTCOMES,
+                *Outcome,
             ]
         )
         for c in summary["cells"]:
@@ -169,11 +169,11 @@ def write_table(summary: dict[str, Any], folder: Path) -> None:
                     *[_cell_value(c["config"].get(k, "")) for k in options],
                     c["n"],
                     c["counted"],
-                    c["invalid_incoming"],
+                    c[Outcome.INVALID_INCOMING],
                     *[v for r in RATES for v in (c[r], *c[f"{r}_ci95"])],
                     *[c[k] for k in COLUMNS],
                     c["messages"]["lost"],
-                    *[c["outcomes"][o] for o in OUTCOMES],
+                    *[c["outcomes"][o] for o in Outcome],
                 ]
             )
 
@@ -191,7 +191,7 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from sim.referee import OUTCOMES
+    from sim.referee import Outcome
 
     cells = summary["cells"]
     labels = [c["label"].replace(" ", "\n") for c in cells]
@@ -223,7 +223,7 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     rates.legend(loc="lower left", fontsize=8)
     rates.set_title("Hit and return rates")
     left = np.zeros(len(cells))
-    for outcome, colour in zip(OUTCOMES, OUTCOME_COLOURS, strict=True):
+    for outcome, colour in zip(Outcome, OUTCOME_COLOURS, strict=True):
         share = np.array([c["outcomes"][outcome] / max(c["n"], 1) for c in cells])
         shares.barh(y, 100 * share, left=100 * left, color=colour, label=outcome, height=0.6)
         left += share
@@ -232,7 +232,7 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     shares.set_xlim(0, 112)
     shares.set_xlabel("share of trials [%]")
     shares.set_title("Outcomes")
-    fig.legend(*shares.get_legend_handles_labels(), loc="lower right", ncol=len(OUTCOMES), fontsize=8)
+    fig.legend(*shares.get_legend_handles_labels(), loc="lower right", ncol=len(Outcome), fontsize=8)
     fig.tight_layout(rect=(0, 0.45 / height, 1, 1))  # room for the outcomes' legend below
     fig.savefig(path, dpi=120)
     plt.close(fig)

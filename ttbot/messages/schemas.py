@@ -14,7 +14,7 @@ import numpy as np
 from perception.observation import BallObservation
 from prediction.types import BallPrediction, BallState
 from robots.trajectory import JointState, JointTrajectory
-from sim.referee import TrialEvent
+from sim.referee import EventKind, TrialEvent
 from ttbot.errors import DecodeError
 from ttbot.messages.codec import (
     BYTES,
@@ -172,7 +172,9 @@ SCHEMAS: tuple[Schema, ...] = (
         TrialEvent,
         (("t", F64), ("kind", STR), ("pos", vec(3))),
         _attrs("t", "kind", "pos"),
-        lambda d: TrialEvent(d["t"], d["kind"], (float(d["pos"][0]), float(d["pos"][1]), float(d["pos"][2]))),
+        lambda d: TrialEvent(
+            d["t"], EventKind(d["kind"]), (float(d["pos"][0]), float(d["pos"][1]), float(d["pos"][2]))
+        ),
     ),
     Schema(
         6,

@@ -24,6 +24,7 @@ from perception.observation import BallObservation
 from prediction.types import BallPrediction
 from robots.trajectory import JointTrajectory
 from sim.ball import Ball
+from sim.referee import EventKind, Outcome
 from sim.trial import TrialWorld
 from ttbot.errors import TransportError
 from ttbot.messages import Ack, FrameSet, Heartbeat, PlanSummary, TrialInfo
@@ -69,9 +70,9 @@ class TrialRecord:
     index: int
     ball: Ball
     target: tuple[float, float]
-    outcome: str = ""
+    outcome: Outcome = Outcome.MISSED  # until the trial is finished: as `_finish` counts an undecided one
     serve: bool = False  # the ball bounced first on the server's half (sim.referee)
-    events: list[tuple[float, str, tuple[float, float, float]]] = field(default_factory=list)
+    events: list[tuple[float, EventKind, tuple[float, float, float]]] = field(default_factory=list)
     hit_time: float | None = None
     landing: tuple[float, float] | None = None
     planned_hit: tuple[float, float, float] | None = None
@@ -366,14 +367,14 @@ class SimNode:
     ) -> None:
         ref = w.referee
         rec.faults = w.faults.counts.as_dict() if w.faults.faults.any else {}
-        rec.outcome = ref.outcome or "missed"
+        rec.outcome = ref.outcome or Outcome.MISSED
         rec.serve = ref.serve
         rec.events = [(e.t, e.kind, e.pos) for e in ref.events]
         rec.hit_time = ref.hit_time
         rec.rejected = len(w.rejected)
         if rec.hit_time is not None:
-            after = [e for e in ref.events if e.t > rec.hit_time and e.kind == "bounce_opponent"]
-            if after and rec.outcome == "returned":
+            after = [e for e in ref.events if e.t > rec.hit_time and e.kind == EventKind.BOUNCE_OPPONENT]
+            if after and rec.outcome == Outcome.RETURNED:
                 rec.landing = (after[0].pos[0], after[0].pos[1])
         if rec.hit_time is not None and w.ball_at_hit is not None:
             best: tuple[float, float] | None = None
