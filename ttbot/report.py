@@ -18,6 +18,13 @@ from ttbot.trial_stats import ON_TARGET_M
 from ttbot.trials import TrialsResult
 
 SPEED_BANDS = ((0.0, 5.0), (5.0, 7.0), (7.0, 10.0), (10.0, 99.0))  # [m/s]
+OUTCOME_COLOURS = {  # each outcome's colour in every plot (these reports, `ttbot campaign`'s)
+    Outcome.RETURNED: "#2ca02c",
+    Outcome.HIT_NET: "#ff7f0e",
+    Outcome.HIT_OUT: "#d62728",
+    Outcome.MISSED: "#7f7f7f",
+    Outcome.INVALID_INCOMING: "#c7c7c7",
+}
 
 
 def _fmt(v: Any, pct: bool = False) -> str:
@@ -192,8 +199,8 @@ def _landing_plot(recs: list[TrialRecord], path: Path) -> None:
     )
     ax.plot([0, 0], [-0.915, 0.915], color="k", lw=3, label="net")
     ax.plot([-HALF_LENGTH_M, HALF_LENGTH_M], [0, 0], color="w", lw=0.8)
-    colours = {Outcome.RETURNED: "#2ca02c", Outcome.HIT_OUT: "#d62728", Outcome.HIT_NET: "#ff7f0e"}
-    for outcome, colour in colours.items():
+    for outcome in (Outcome.RETURNED, Outcome.HIT_OUT, Outcome.HIT_NET):
+        colour = OUTCOME_COLOURS[outcome]
         firsts = []
         for r in recs:
             if r.outcome != outcome or r.hit_time is None:
@@ -243,9 +250,7 @@ def _outcomes_plot(recs: list[TrialRecord], path: Path) -> None:
     for ax, (title, rows) in zip(axes, groups.items(), strict=True):
         rows = [(k, rs) for k, rs in rows if rs]
         bottom = np.zeros(len(rows))
-        for outcome, colour in zip(
-            Outcome, ("#2ca02c", "#ff7f0e", "#d62728", "#7f7f7f", "#c7c7c7"), strict=True
-        ):
+        for outcome, colour in OUTCOME_COLOURS.items():
             share = np.array([sum(r.outcome == outcome for r in rs) / len(rs) for _, rs in rows])
             ax.bar([k for k, _ in rows], share, bottom=bottom, color=colour, label=outcome)
             bottom += share

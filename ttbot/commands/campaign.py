@@ -24,7 +24,6 @@ COLUMNS = (
     "safety_rejections",
     "trials_per_s",
 )
-OUTCOME_COLOURS = ("#2ca02c", "#ff7f0e", "#d62728", "#7f7f7f", "#c7c7c7")  # as `ttbot trials --report`
 
 
 def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
@@ -192,6 +191,7 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     import numpy as np
 
     from sim.referee import Outcome
+    from ttbot.report import OUTCOME_COLOURS
 
     cells = summary["cells"]
     labels = [c["label"].replace(" ", "\n") for c in cells]
@@ -201,7 +201,7 @@ def plot(summary: dict[str, Any], path: Path) -> None:
         1, 2, figsize=(12, height), sharey=True, gridspec_kw={"width_ratios": [3, 2]}
     )
     for k, (key, colour, name) in enumerate(
-        (("hit_rate", "#1f77b4", "hit"), ("return_rate", "#2ca02c", "returned"))
+        (("hit_rate", "#1f77b4", "hit"), ("return_rate", OUTCOME_COLOURS[Outcome.RETURNED], Outcome.RETURNED))
     ):
         for c, yc in zip(cells, y, strict=True):
             if c[key] is None:
@@ -223,7 +223,7 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     rates.legend(loc="lower left", fontsize=8)
     rates.set_title("Hit and return rates")
     left = np.zeros(len(cells))
-    for outcome, colour in zip(Outcome, OUTCOME_COLOURS, strict=True):
+    for outcome, colour in OUTCOME_COLOURS.items():
         share = np.array([c["outcomes"][outcome] / max(c["n"], 1) for c in cells])
         shares.barh(y, 100 * share, left=100 * left, color=colour, label=outcome, height=0.6)
         left += share
