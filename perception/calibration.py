@@ -32,7 +32,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from perception.camera import Camera
 from perception.rig import Rig
@@ -269,7 +269,7 @@ def calibrate_pair(
     return CalibrationResult(rig, rms, tuple(views.used), tuple(views.skipped), tilt_spread_deg(rvecs))
 
 
-def _f64(a: object) -> FloatArray:
+def _f64(a: ArrayLike) -> FloatArray:
     return np.asarray(a, dtype=np.float64)
 
 

@@ -91,12 +91,12 @@ class Camera:
         cls,
         *,
         name: str,
-        position: object,
-        target: object,
+        position: ArrayLike,
+        target: ArrayLike,
         width: int = 640,
         height: int = 480,
         focal_px: float = 700.0,
-        up: object = (0.0, 0.0, 1.0),
+        up: ArrayLike = (0.0, 0.0, 1.0),
     ) -> Camera:
         """A distortion-free camera at `position` [m] whose optical axis passes through `target` [m].
 

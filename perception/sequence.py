@@ -28,7 +28,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from perception.detector import BallDetector
 from ttbot.errors import InputError
@@ -166,7 +166,7 @@ def _read_image(path: Path) -> Image:
     return _uint8(img)
 
 
-def _uint8(img: object) -> Image:
+def _uint8(img: ArrayLike) -> Image:
     return np.asarray(img, dtype=np.uint8)
 
 

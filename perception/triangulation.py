@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from perception.camera import Camera
 from ttbot.errors import InputError, PerceptionError
@@ -56,7 +56,12 @@ def _pinhole(cam: Camera, xyz: FloatArray) -> FloatArray:
 
 
 def triangulate(
-    cam_a: Camera, cam_b: Camera, uv_a: object, uv_b: object, sigma_px: float = 0.3, undistort: bool = True
+    cam_a: Camera,
+    cam_b: Camera,
+    uv_a: ArrayLike,
+    uv_b: ArrayLike,
+    sigma_px: float = 0.3,
+    undistort: bool = True,
 ) -> Triangulation:
     """The world point seen at pixel `uv_a` [px] by `cam_a` and `uv_b` by `cam_b`.
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +30,9 @@ from numpy.typing import NDArray
 from robots.spec import RobotSpec
 from robots.trajectory import JointTrajectory
 from ttbot.errors import PlanningError
+
+if TYPE_CHECKING:
+    from ruckig import InputParameter, Trajectory  # ruckig itself is loaded when a swing is planned
 
 FloatArray = NDArray[np.float64]
 
@@ -44,7 +48,9 @@ class TooSlow(PlanningError):
         self.available_s = available_s
 
 
-def _input(spec: RobotSpec, q: FloatArray, dq: FloatArray, ddq: FloatArray, speed_fraction: float):  # noqa: ANN202
+def _input(
+    spec: RobotSpec, q: FloatArray, dq: FloatArray, ddq: FloatArray, speed_fraction: float
+) -> InputParameter:
     from ruckig import InputParameter
 
     n = spec.nq
@@ -58,7 +64,7 @@ def _input(spec: RobotSpec, q: FloatArray, dq: FloatArray, ddq: FloatArray, spee
     return inp
 
 
-def _calculate(spec: RobotSpec, inp: object, what: str):  # noqa: ANN202
+def _calculate(spec: RobotSpec, inp: InputParameter, what: str) -> Trajectory:
     from ruckig import Result, Ruckig, Trajectory
 
     traj = Trajectory(spec.nq)
@@ -71,7 +77,7 @@ def _calculate(spec: RobotSpec, inp: object, what: str):  # noqa: ANN202
 def approach(
     spec: RobotSpec, q: FloatArray, dq: FloatArray, ddq: FloatArray, q_hit: FloatArray, dq_hit: FloatArray,
     duration_s: float, ddq_hit: FloatArray | None = None, limit_fraction: float = 1.0,
-):  # noqa: ANN201  # fmt: skip
+) -> Trajectory:  # fmt: skip
     """The Ruckig motion from (q, dq, ddq) to (q_hit, dq_hit, ddq_hit) lasting exactly `duration_s` [s].
 
     `limit_fraction` scales the speed and acceleration limits (a margin for rounding and tracking).
@@ -120,7 +126,9 @@ def fastest_s(
     return float(_calculate(spec, inp, "motion").duration)
 
 
-def brake(spec: RobotSpec, q: FloatArray, dq: FloatArray, ddq: FloatArray, limit_fraction: float = 1.0):  # noqa: ANN201
+def brake(
+    spec: RobotSpec, q: FloatArray, dq: FloatArray, ddq: FloatArray, limit_fraction: float = 1.0
+) -> Trajectory:
     """Time-optimal jerk-limited stop from (q, dq, ddq): Ruckig's velocity interface to zero velocity."""
     from ruckig import ControlInterface
 
@@ -131,7 +139,7 @@ def brake(spec: RobotSpec, q: FloatArray, dq: FloatArray, ddq: FloatArray, limit
     return _calculate(spec, inp, "follow-through")
 
 
-def to_rest(spec: RobotSpec, q_from: FloatArray, q_to: FloatArray, limit_fraction: float = 1.0):  # noqa: ANN201
+def to_rest(spec: RobotSpec, q_from: FloatArray, q_to: FloatArray, limit_fraction: float = 1.0) -> Trajectory:
     """Time-optimal motion from rest at `q_from` to rest at `q_to` [rad]."""
     n = spec.nq
     inp = _input(spec, q_from, np.zeros(n), np.zeros(n), limit_fraction)
@@ -149,7 +157,7 @@ def _grid(duration: float, dt: float) -> FloatArray:
     return g
 
 
-def _sample(trajs: list[object], grids: list[FloatArray]) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _sample(trajs: list[Trajectory], grids: list[FloatArray]) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(q, dq, ddq) of Ruckig trajectories, each at its own times [s] from its start, stacked in order:
     (sum of the grids' sizes, n) each.
 
@@ -159,7 +167,7 @@ def _sample(trajs: list[object], grids: list[FloatArray]) -> tuple[FloatArray, F
     A profile with a braking pre-phase (a start beyond the limits) is sampled by Ruckig's `at_time`."""
     prs = []  # the profiles of every joint of every trajectory, in order: row k n + j
     for traj in trajs:
-        profiles = traj.profiles  # type: ignore[attr-defined]
+        profiles = traj.profiles
         if len(profiles) != 1 or any(pr.brake.duration > 0 for pr in profiles[0]):
             each = [_sample_at_time(tr, g) for tr, g in zip(trajs, grids, strict=True)]
             return tuple(np.concatenate([o[k] for o in each]) for k in range(3))  # type: ignore[return-value]
@@ -187,8 +195,8 @@ def _sample(trajs: list[object], grids: list[FloatArray]) -> tuple[FloatArray, F
     return p + d * (v + d * (a / 2 + d * j / 6)), v + d * (a + d * j / 2), a + d * j
 
 
-def _sample_at_time(traj: object, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    at = traj.at_time  # type: ignore[attr-defined]
+def _sample_at_time(traj: Trajectory, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    at = traj.at_time
     s = np.array([at(t) for t in times.tolist()])  # (K, 3, n)
     return s[:, 0], s[:, 1], s[:, 2]
 
@@ -204,34 +212,34 @@ class Swing:
 
     t0: float
     hit_s: float
-    approach: object
-    follow: object | None
-    back: object | None
+    approach: Trajectory
+    follow: Trajectory | None
+    back: Trajectory | None
 
     @property
     def duration(self) -> float:
         """Total duration [s]."""
         d = self.hit_s
         for tr in (self.follow, self.back):
-            d += tr.duration if tr is not None else 0.0  # type: ignore[attr-defined]
+            d += tr.duration if tr is not None else 0.0
         return d
 
     def trajectory(self, names: tuple[str, ...], dt: float = 0.002) -> JointTrajectory:
         """Sample every phase on a grid of `dt` [s] holding the hit instant and the phase joints."""
-        trajs: list[object] = []
+        trajs: list[Trajectory] = []
         grids: list[FloatArray] = []
         times: list[FloatArray] = []
         offset = 0.0
         for k, tr in enumerate((self.approach, self.follow, self.back)):
-            if tr is None or (k > 0 and tr.duration <= 0.0):  # type: ignore[attr-defined]
+            if tr is None or (k > 0 and tr.duration <= 0.0):
                 continue
-            grid = _grid(float(tr.duration), dt)  # type: ignore[attr-defined]
+            grid = _grid(float(tr.duration), dt)
             if times:
                 grid = grid[1:]  # the join is the previous phase's last sample
             trajs.append(tr)
             grids.append(grid)
             times.append(offset + grid)
-            offset += float(tr.duration)  # type: ignore[attr-defined]
+            offset += float(tr.duration)
         q, dq, ddq = _sample(trajs, grids)
         return JointTrajectory(t0=self.t0, names=names, times=np.concatenate(times), q=q, dq=dq, ddq=ddq)
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from prediction.physics import DEFAULT, PhysicsConfig
 from prediction.single import flight_constants, rk4_one
@@ -92,7 +92,7 @@ def _tangential_change(v_rel: Vec, w: Vec, n: Vec, m: RacketModel, r: float) -> 
     return dx, dy, dz
 
 
-def _vec(a: object) -> Vec:
+def _vec(a: ArrayLike) -> Vec:
     x, y, z = np.asarray(a, dtype=np.float64).reshape(3).tolist()
     return x, y, z
 

@@ -28,7 +28,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from prediction.coefficients import DEFAULT, PhysicsConfig
 from prediction.single import rollout_one, step_one
@@ -57,7 +57,7 @@ __all__ = [
 ]
 
 
-def _as_batch(a: object, name: str) -> FloatArray:
+def _as_batch(a: ArrayLike, name: str) -> FloatArray:
     arr = np.asarray(a, dtype=np.float64)
     if arr.shape == (3,):
         arr = arr[None, :]
@@ -171,9 +171,9 @@ def _over_table(pos: FloatArray) -> NDArray[np.bool_]:
 
 
 def rollout(
-    pos: object,
-    vel: object,
-    spin: object,
+    pos: ArrayLike,
+    vel: ArrayLike,
+    spin: ArrayLike,
     *,
     duration_s: float,
     cfg: PhysicsConfig = DEFAULT,
@@ -260,7 +260,7 @@ def rollout(
 
 
 def first_bounce(
-    pos: object, vel: object, spin: object, *, max_time_s: float = 2.0, cfg: PhysicsConfig = DEFAULT
+    pos: ArrayLike, vel: ArrayLike, spin: ArrayLike, *, max_time_s: float = 2.0, cfg: PhysicsConfig = DEFAULT
 ) -> tuple[FloatArray, FloatArray]:
     """First table bounce of each ball: time since the state [s] (N,), centre [m] (N, 3); NaN if none."""
     roll = rollout(pos, vel, spin, duration_s=max_time_s, cfg=cfg)
@@ -284,7 +284,7 @@ class TableCrossing(NamedTuple):
 
 
 def fly_until_table(
-    pos: object, vel: object, spin: object, *, max_time_s: float = 2.0, cfg: PhysicsConfig = DEFAULT
+    pos: ArrayLike, vel: ArrayLike, spin: ArrayLike, *, max_time_s: float = 2.0, cfg: PhysicsConfig = DEFAULT
 ) -> TableCrossing:
     """Fly balls (e.g. the outgoing ball after racket contact) until their bottom reaches the table's height.
 

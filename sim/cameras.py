@@ -191,7 +191,7 @@ class SyntheticCameras:
             self._renderer = None
 
 
-def _vec(a: object, name: str) -> NDArray[np.float64]:
+def _vec(a: ArrayLike, name: str) -> NDArray[np.float64]:
     v = np.asarray(a, dtype=np.float64).reshape(-1)
     if v.shape != (3,) or not np.all(np.isfinite(v)):
         raise InputError(f"SyntheticCameras: {name} must be 3 finite numbers [m or m/s], got {a!r}")

@@ -15,30 +15,33 @@ import dataclasses
 import math
 import tomllib
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import yaml
 
 from ttbot.errors import ConfigError
 
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
 T = TypeVar("T")
 
 
-def check(condition: bool, cls: object, field: str, allowed: str, value: object) -> None:
+def check(condition: bool, cls: DataclassInstance | str, field: str, allowed: str, value: object) -> None:
     """Raise `ConfigError` unless `condition`; the message names class, field, allowed range and value."""
     if not condition:
         name = cls if isinstance(cls, str) else type(cls).__name__
         raise ConfigError(f"{name}.{field} = {value!r}: must be {allowed}")
 
 
-def check_positive(obj: object, *fields: str) -> None:
+def check_positive(obj: DataclassInstance, *fields: str) -> None:
     """Each named float field is finite and > 0."""
     for f in fields:
         v = getattr(obj, f)
         check(isinstance(v, int | float) and math.isfinite(v) and v > 0, obj, f, "a finite number > 0", v)
 
 
-def check_range(obj: object, field: str, lo: float, hi: float) -> None:
+def check_range(obj: DataclassInstance, field: str, lo: float, hi: float) -> None:
     """The named field lies in [lo, hi]."""
     v = getattr(obj, field)
     check(isinstance(v, int | float) and lo <= v <= hi, obj, field, f"in [{lo}, {hi}]", v)

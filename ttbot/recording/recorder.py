@@ -35,6 +35,8 @@ from ttbot.recording.scene import SceneWriter
 from ttbot.transport import open_session
 
 if TYPE_CHECKING:
+    from types import TracebackType
+
     from sim.trial import TrialWorld
     from ttbot.nodes.sim_node import TrialRecord
 
@@ -283,7 +285,9 @@ class Recorder:
     def __enter__(self) -> Recorder:
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()
 
 
