@@ -86,10 +86,26 @@ def three_pairs_rig() -> Rig:
     return Rig(cameras=tuple(cams), pairs=pairs)
 
 
+def full_table_rig() -> Rig:
+    """The default pair over the robot's half and its mirror image over the opponent's, all at 200 Hz.
+
+    The far pair sees the ball from the opponent's racket on, so a fast ball is predicted some 0.15 s
+    before it reaches the net, where the default pair first sees it: elite shots leave too little time
+    otherwise (at 12 m/s the ball crosses the robot's half in about 0.12 s).
+    """
+    near = _overhead_pair("near_", -0.685, 0.3, 2.4, 640.0)
+    far = _overhead_pair("far_", 0.685, 0.3, 2.4, 640.0)
+    return Rig(cameras=tuple(near + far), pairs=(("near_left", "near_right"), ("far_left", "far_right")))
+
+
+RIG_MAKERS = {"default": default_rig, "three_pairs": three_pairs_rig, "full_table": full_table_rig}
+
+
 def main() -> None:
     """Write the bundled rigs and print their coverage of the robot's half."""
     grid = robot_half_grid()
-    for name, rig in (("default", default_rig()), ("three_pairs", three_pairs_rig())):
+    for name, make in RIG_MAKERS.items():
+        rig = make()
         lines = []
         for cam in rig.cameras:
             c = coverage(cam, grid)
@@ -98,7 +114,7 @@ def main() -> None:
                 f"ball radius {c.min_radius_px:.1f}-{c.max_radius_px:.1f} px"
             )
         print(f"{name}:\n  " + "\n  ".join(lines))
-        doc = ((default_rig if name == "default" else three_pairs_rig).__doc__ or "").split("\n")[0]
+        doc = (make.__doc__ or "").split("\n")[0]
         comment = f"{doc}\nWritten by `python -m perception.placement`.\n" + "\n".join(lines)
         save_rig(rig, RIGS_DIR / f"{name}.yaml", comment)
 

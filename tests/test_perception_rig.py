@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from perception.placement import coverage, default_rig, three_pairs_rig
+from perception.placement import RIG_MAKERS, coverage, three_pairs_rig
 from perception.rig import bundled_rig_path, load_rig, robot_half_grid, save_rig
 from ttbot.errors import ConfigError
 
@@ -12,8 +12,8 @@ DEFAULT_TEXT = bundled_rig_path().read_bytes()
 
 def test_bundled_rigs_load_and_match_their_definitions():
     """The bundled YAML files are the rigs `perception.placement` defines (written by it)."""
-    for name, rig in (("default", default_rig()), ("three_pairs", three_pairs_rig())):
-        loaded = load_rig(bundled_rig_path(name))
+    for name, make in RIG_MAKERS.items():
+        rig, loaded = make(), load_rig(bundled_rig_path(name))
         assert loaded.pairs == rig.pairs and loaded.trigger_hz == 200.0
         for a, b in zip(loaded.cameras, rig.cameras, strict=True):
             np.testing.assert_allclose(a.K, b.K)
@@ -96,5 +96,16 @@ def test_an_unregistered_rig_loads_without_the_coverage_check(tmp_path):
     path = tmp_path / "up.yaml"
     path.write_text(UP + "pairs: [[a, b]]\n")
     assert load_rig(path, check_coverage=False).stereo_coverage(robot_half_grid()) == 0.0
-    for name in ("default", "three_pairs"):
+    for name in RIG_MAKERS:
         assert load_rig(bundled_rig_path(name)).stereo_coverage(robot_half_grid()) == 1.0
+
+
+def test_the_full_table_rig_sees_the_opponents_half_too():
+    """`full_table`'s far pair, the default pair's mirror image, frames the opponent's half at >= 5 px as
+    the near pair frames the robot's: a ball is seen from the opponent's racket on."""
+    rig = load_rig(bundled_rig_path("full_table"))
+    opponent = robot_half_grid(14) * np.array([-1.0, 1.0, 1.0])
+    for name in ("far_left", "far_right"):
+        c = coverage(rig.camera(name), opponent)
+        assert c.in_view == 1.0 and c.min_radius_px >= 5.0
+    assert rig.stereo_coverage(opponent) == 1.0
