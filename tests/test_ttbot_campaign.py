@@ -30,6 +30,7 @@ from ttbot.campaign import (
     run_campaign,
 )
 from ttbot.cli import main
+from ttbot.commands.campaign import write_table
 from ttbot.errors import InputError
 from ttbot.nodes.sim_node import RealtimeCounts, TrialRecord
 
@@ -262,6 +263,9 @@ def test_a_fault_campaign_writes_its_cells_and_plays_its_faults(tmp_path):
         for f in sorted((tmp_path / "out" / "trials").glob("*.jsonl"))
     ]
     assert sorted(h["cell"]["options"]["faults"] for h in heads) == [["loss=0.1"], ["restart=predictor"]]
+    write_table(result.summary(), tmp_path / "table")  # what `ttbot campaign --out` writes
+    cells = json.loads((tmp_path / "table" / "campaign.json").read_text())["cells"]
+    assert [c["config"]["faults"] for c in cells] == [["loss=0.1"], ["restart=predictor"]]
     injected = {c.cell.label: c.summary["faults"]["injected"] for c in result.cells}
     assert (
         injected["faults=loss=0.1"]["frames_lost"] > 0

@@ -46,7 +46,8 @@ class Cell:
     """One configuration of a campaign's grid.
 
     Attributes:
-        options: the options the file gives this cell (top level, `[base]`, its grid values), as written.
+        options: the options the file gives this cell (top level, `[base]`, its grid values), as written
+            (faults as their `--fault` items).
         config: the `TrialsConfig` its trials run under (ball and rig paths resolved from the file's folder).
         label: its grid values, "predictor=physics distribution=amateur" ("base" without a grid).
         id: 12 hex digits, a hash of what decides its trials (`cell_id`).
@@ -96,7 +97,8 @@ def load_campaign(path: str | Path, *, zenoh_config: str = "", prefix: str = "tt
             config = TrialsConfig(**resolved, zenoh_config=zenoh_config, prefix=prefix)
         except ConfigError as exc:
             raise ConfigError(f"{p}: cell {label}: {exc}") from exc
-        cells.append(Cell(options=options, config=config, label=label, id=cell_id(config)))
+        written = {k: v.items() if isinstance(v, Faults) else v for k, v in options.items()}  # JSON-ready
+        cells.append(Cell(options=written, config=config, label=label, id=cell_id(config)))
     return cells
 
 

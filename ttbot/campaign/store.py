@@ -16,7 +16,6 @@ from typing import IO, Any
 import numpy as np
 
 from sim.ball import Ball
-from sim.faults import Faults
 from sim.referee import EventKind, Outcome
 from ttbot.campaign.grid import Cell
 from ttbot.errors import InputError
@@ -124,7 +123,7 @@ class TrialStore:
     def _write(self, cell_id: str, entry: dict[str, Any]) -> None:
         if cell_id in self._files:
             f = self._files[cell_id]
-            f.write(json.dumps(entry, default=_jsonable) + "\n")
+            f.write(json.dumps(entry) + "\n")
             f.flush()
 
     def close(self) -> None:
@@ -136,10 +135,3 @@ class TrialStore:
 
 def _same_ball(a: Ball, b: Ball) -> bool:
     return all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("pos", "vel", "spin"))
-
-
-def _jsonable(value: Any) -> Any:
-    """A cell option JSON cannot write as it is: faults as their `--fault` items."""
-    if isinstance(value, Faults):
-        return value.items()
-    raise TypeError(f"a campaign line cannot hold {type(value).__name__}")
