@@ -34,7 +34,7 @@ from ttbot.nodes.names import NODE_NAMES
 from ttbot.nodes.sim_node import SimNode, TrialRecord
 from ttbot.transport import Bus, free_loopback_port, merge_summaries, open_session
 from ttbot.trial_stats import summarize
-from ttbot.workers import exit_on_sigterm, in_world_thread, play_chunks
+from ttbot.workers import exit_on_sigterm, play_chunks
 
 if TYPE_CHECKING:
     from sim.trial import TrialWorld
@@ -247,7 +247,7 @@ def _play(
             target = tuple(ball.target) if ball.target is not None else config.target
             seed = trial_seed(config.seed, i)
             if config.realtime:
-                records.append(in_world_thread(sim.run_trial_realtime, i + 1, ball, seed, target))
+                records.append(sim.run_trial_realtime(i + 1, ball, seed, target))
             else:
                 hook = recorder.frame_hook(i + 1, on_frame) if recorder is not None else on_frame
                 records.append(sim.run_trial(i + 1, ball, seed, target, hook))

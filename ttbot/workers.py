@@ -22,32 +22,6 @@ from typing import Any, TypeVar
 T = TypeVar("T")
 
 _progress: Any = None  # a worker process's queue of finished trials (`_init_worker`)
-WORLD_NICE = 10  # real time: how much nicer the world's thread runs than the nodes' (Linux: per thread)
-
-
-def in_world_thread(fn: Callable[..., T], *args: Any) -> T:
-    """`fn(*args)` in a thread of its own at niceness `WORLD_NICE` (real-time trials: the simulated world
-    stands in for physics and cameras, which take no CPU from a real controller, so the nodes come first
-    on a busy machine; the world's lag behind the wall clock is measured). Linux sets a nice value per
-    thread, and it ends with the thread; elsewhere `os.nice` would lower the whole process, and the world
-    runs as it is. Raises what `fn` raised."""
-    out: dict[str, Any] = {}
-
-    def run() -> None:
-        if sys.platform.startswith("linux"):
-            with contextlib.suppress(OSError):
-                os.nice(WORLD_NICE)
-        try:
-            out["value"] = fn(*args)
-        except BaseException as exc:  # handed to the caller
-            out["error"] = exc
-
-    th = threading.Thread(target=run, name="ttbot-world", daemon=True)
-    th.start()
-    th.join()
-    if "error" in out:
-        raise out["error"]
-    return out["value"]
 
 
 def die_with_parent(parent_pid: int) -> None:
