@@ -66,10 +66,17 @@ def cmdline(pid: int) -> list[str]:
         return []
 
 
+def _sigint_default() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Trials:
     """`ttbot trials ARGS` as a subprocess, its stdout and stderr read as they come."""
 
     def __init__(self, args: list[str], tmp_path: Path, **popen) -> None:
+        # a terminal's foreground job: SIGINT handled, whatever this process inherited (a shell starts a
+        # background job of a script with SIGINT ignored, and Python keeps an ignored SIGINT ignored)
+        popen.setdefault("preexec_fn", _sigint_default)
         self.tmp = tmp_path / "tmp"
         self.tmp.mkdir()
         env = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": "egl", "TMPDIR": str(self.tmp)}
