@@ -18,9 +18,8 @@ from ttbot.transport import Bus, Latest, Queue
 
 T = TypeVar("T")
 
-LOSS_GRACE_S = (
-    0.02  # under message loss, how long a node waits for an input its frame's hand-over announced [s]
-)
+# under message loss, how long a node waits for an input its frame's hand-over announced [s]
+LOSS_GRACE_S = 0.02
 
 log = logging.getLogger("ttbot.nodes")
 
@@ -50,7 +49,6 @@ class LockstepNode:
         self.trial = -1
         self.errors = 0
         self.dropped: Counter[str] = Counter()  # free-running: messages dropped, by kind of error
-        self.lost: Counter[str] = Counter()  # inputs lost by the `loss` fault, by what they were
         self.status = "alive"  # the heartbeat's text (set by this node's thread, read by the heartbeat's)
         self.t = 0.0  # time of the newest message handled [s]
         self._stop = threading.Event()
@@ -100,8 +98,7 @@ class LockstepNode:
         while (got := q.get(timeout=max(0.0, end - time.monotonic()))) is not None:
             if is_for(got):
                 return got
-        self.lost[what.split(" of ")[0]] += 1
-        return None
+        return None  # counted where it was lost, by the publisher's bus (`lost_by_fault`)
 
     def _out_of_step(self, msg: Any, what: str) -> NoReturn:
         raise TransportError(f"{self.name}: {type(msg).__name__} of t = {msg.t:.4f} s arrived for {what}")

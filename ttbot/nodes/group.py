@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from ttbot.errors import ConfigError
@@ -43,6 +44,16 @@ def make_node(name: str, bus: Bus, config: NodeConfig):  # type: ignore[no-untyp
     raise ConfigError(f"unknown node {name!r}; nodes: {NODE_NAMES}")
 
 
+@dataclass
+class _NodeThread:
+    """A node running as a thread of this process: its session, its bus, its own stop and its thread."""
+
+    session: Any
+    bus: Bus
+    stop: threading.Event = field(default_factory=threading.Event)
+    thread: threading.Thread | None = None
+
+
 class NodeGroup:
     """The perception, predictor and planner nodes, as threads of this process or as OS processes
     (`processes`).
@@ -62,14 +73,9 @@ class NodeGroup:
         self, node_config: NodeConfig, port: int | None, *, processes: bool, zenoh_config: str
     ) -> None:
         self.zenoh_config = zenoh_config
-        self.stop = threading.Event()
-        self.threads: list[threading.Thread] = []
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
-        self.sessions: list[Any] = []
-        self.buses: list[Bus] = []
+        self.threads: dict[str, _NodeThread] = {}
         self._errors: list[tuple[str, BaseException]] = []
-        self._stops: dict[str, threading.Event] = {}  # each node thread's own stop
-        self._by_name: dict[str, tuple[threading.Thread, Bus, Any]] = {}
         connect = [f"tcp/127.0.0.1:{port}"] if port is not None else []
         try:
             if processes:
@@ -113,31 +119,27 @@ class NodeGroup:
         """Start node `name` as a thread with a session of its own (in the place of the node whose bus
         was `replacing`: its counts go on)."""
         session = open_session(self.zenoh_config or None, connect=self._connect)
-        self.sessions.append(session)
         bus = Bus(session, prefix=self._thread_config.prefix, loss=self._thread_config.loss_model())
         if replacing is not None:
             bus.carry_counts(replacing)
-        self.buses.append(bus)
-        stop = self._stops[name] = threading.Event()
+        entry = self.threads[name] = _NodeThread(session, bus)  # closed by `close` if the node fails to start
         node = make_node(name, bus, self._thread_config)
-        th = threading.Thread(target=self._run, args=(node, stop), name=f"ttbot-{name}", daemon=True)
-        self.threads.append(th)
-        self._by_name[name] = (th, bus, session)
-        th.start()
+        entry.thread = threading.Thread(
+            target=self._run, args=(node, entry.stop), name=f"ttbot-{name}", daemon=True
+        )
+        entry.thread.start()
 
     def restart(self, name: str) -> None:
         """Stop node thread `name`, close its session (whatever it knew is gone) and start a new one in
         its place (the `restart` fault); the caller waits for it to announce itself."""
-        th, bus, session = self._by_name[name]
-        self._stops[name].set()
-        th.join(timeout=5)
-        if th.is_alive():
-            raise NodeFailure(name, "did not stop to be restarted")
-        session.close()
-        self.threads.remove(th)
-        self.buses.remove(bus)
-        self.sessions.remove(session)
-        self._start_thread(name, replacing=bus)
+        old = self.threads[name]
+        old.stop.set()
+        if old.thread is not None:
+            old.thread.join(timeout=5)
+            if old.thread.is_alive():
+                raise NodeFailure(name, "did not stop to be restarted")
+        old.session.close()
+        self._start_thread(name, replacing=old.bus)
 
     def _run(self, node: Any, stop: threading.Event) -> None:
         try:
@@ -172,15 +174,15 @@ class NodeGroup:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
-        self.stop.set()
-        for stop in self._stops.values():
-            stop.set()
-        for th in self.threads:
-            th.join(timeout=5)
-        parts += [bus.summary() for bus in self.buses]
-        for session in self.sessions:
-            session.close()
-        self.sessions = []
+        for entry in self.threads.values():
+            entry.stop.set()
+        for entry in self.threads.values():
+            if entry.thread is not None:
+                entry.thread.join(timeout=5)
+        parts += [entry.bus.summary() for entry in self.threads.values()]
+        for entry in self.threads.values():
+            entry.session.close()
+        self.threads = {}
         return parts
 
     def _shut_down_processes(self, sim: SimNode) -> list[dict[str, dict[str, int]]]:

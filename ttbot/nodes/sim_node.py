@@ -32,6 +32,7 @@ from ttbot.nodes.liveness import WAIT_SLICE_S, Liveness
 from ttbot.nodes.perception_node import encode_image
 from ttbot.transport import Bus, Queue
 
+SUBSCRIBED_S = 0.2  # after a node announces itself, how long its subscriptions take to reach us [s]
 REALTIME_SETTLE_S = 0.2  # real time: the pause before and after a trial's frames [s] (wall time)
 PREDICTION_LEAD_S = (
     0.10  # the prediction error "at hit" is that of the last prediction >= 100 ms before contact
@@ -136,7 +137,7 @@ class SimNode:
                 check()
             if waiting and time.monotonic() > end:
                 raise TransportError(f"nodes {sorted(waiting)} did not start within {self.timeout_s} s")
-        time.sleep(0.2)  # their subscriptions reach this session's publishers
+        time.sleep(SUBSCRIBED_S)
         self.liveness = Liveness(self.heartbeats, nodes, check)
 
     def _next(self, q: Queue[Ack], what: str) -> Ack:
@@ -217,7 +218,7 @@ class SimNode:
         self.restart_node(name)
         assert self.liveness is not None  # the nodes are up: `wait_ready` has run
         self.liveness.await_restart(name, self.timeout_s)
-        time.sleep(0.2)  # its subscriptions reach this session's publishers
+        time.sleep(SUBSCRIBED_S)
         self.trial_pub.put(info)
         self.world.faults.counts.restarts += 1
 
