@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from perception.camera import Camera
 from perception.rig import Rig
+from perception.sequence import read_image
 from ttbot.errors import InputError
 
 FloatArray = NDArray[np.float64]
@@ -149,13 +150,6 @@ def pair_files(folder: str | Path) -> list[tuple[Path, Path]]:
             f"{d}: images without a partner (left03.png pairs with right03.png): {', '.join(unmatched)}"
         )
     return [(left[k], right[k]) for k in sorted(left)]
-
-
-def _read(path: Path) -> NDArray[np.uint8]:
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise InputError(f"{path}: cannot be read as an image")
-    return np.asarray(img, np.uint8)
 
 
 @dataclass
@@ -276,6 +270,6 @@ def _f64(a: ArrayLike) -> FloatArray:
 def calibrate_folder(folder: str | Path, cols: int, rows: int, square_m: float) -> CalibrationResult:
     """Calibrate from the `left*`/`right*` image pairs of `folder` (see the module docstring)."""
     files = pair_files(folder)
-    left = [_read(a) for a, _ in files]
-    right = [_read(b) for _, b in files]
+    left = [read_image(a) for a, _ in files]
+    right = [read_image(b) for _, b in files]
     return calibrate_pair(left, right, cols, rows, square_m, [(a.name, b.name) for a, b in files])

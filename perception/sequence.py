@@ -77,7 +77,7 @@ class FrameSequence:
         """The frames in order (BGR uint8)."""
         if self._video is None:
             for p in self._images:
-                yield self._check(_read_image(p), str(p))
+                yield self._check(read_image(p), str(p))
             return
         cap = _open_video(self._video)
         try:
@@ -92,7 +92,7 @@ class FrameSequence:
     def read(self, indices: Sequence[int]) -> list[Image]:
         """The frames at `indices` (sorted, distinct), BGR uint8."""
         if self._video is None:
-            return [self._check(_read_image(self._images[k]), str(self._images[k])) for k in indices]
+            return [self._check(read_image(self._images[k]), str(self._images[k])) for k in indices]
         wanted, out = set(indices), []
         cap = _open_video(self._video)
         try:
@@ -159,7 +159,8 @@ def _checked_images(files: Sequence[Path]) -> list[Path]:
     return list(files)
 
 
-def _read_image(path: Path) -> Image:
+def read_image(path: Path) -> Image:
+    """An image file as 8-bit BGR; `InputError` naming the file if it cannot be read as one."""
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)  # greyscale and 16-bit files come back as 8-bit BGR
     if img is None:
         raise InputError(f"{path}: cannot be read as an image (not an image file, or damaged)")
@@ -212,7 +213,7 @@ def background_image(spec: str, seq: FrameSequence) -> Image | None:
     path = Path(spec)
     if not path.is_file():
         raise InputError(f"--background {spec}: not one of {', '.join(BACKGROUNDS)} nor an image file")
-    img = _read_image(path)
+    img = read_image(path)
     if img.shape[:2] != seq.shape:
         raise InputError(
             f"--background {spec}: {img.shape[1]}x{img.shape[0]} px, but the frames are "
