@@ -82,7 +82,9 @@ class Faults:
         check_range(self, "torque_noise", 0.0, 1.0)
         check_range(self, "loss", 0.0, 0.5)
         if self.restart not in ("", *RESTARTABLE):
-            raise ConfigError(f"Faults.restart = {self.restart!r}: a node, one of {', '.join(RESTARTABLE)}")
+            raise ConfigError(
+                f"Faults.restart = {self.restart!r}: restart a node, one of {', '.join(RESTARTABLE)}"
+            )
 
     @staticmethod
     def parse(items: Sequence[str]) -> Faults:
@@ -91,9 +93,7 @@ class Faults:
         values: dict[str, float | str] = {}
         for item in items:
             name, sep, text = item.partition("=")
-            if name == "restart" and sep:
-                if text not in RESTARTABLE:
-                    raise ConfigError(f"--fault {item}: restart a node, one of {', '.join(RESTARTABLE)}")
+            if name == "restart" and sep:  # a node's name, checked with the rest by `Faults`
                 values["restart"] = text
                 continue
             if not sep or name not in _NAMES:
