@@ -96,6 +96,12 @@ def test_realtime_trials_run_at_wall_clock_pace_and_count_what_it_cost():
         assert r.observations > 10 and r.realtime.predictions > 10
     assert sum(r.commands for r in res.records) > 0  # and swung at (whether each ball is depends on load)
     assert rt["world_lag_ms_p99"] is not None and rt["world_lag_ms_max"] >= rt["world_lag_ms_p50"] >= 0
+    for r in res.records:  # each command's latency split at its frame's prediction: the legs add up
+        legs = zip(r.realtime.obs_to_prediction_ms, r.realtime.prediction_to_command_ms, strict=True)
+        for a, b in legs:
+            assert a >= 0 and b >= 0 and min(abs(a + b - c) for c in r.obs_to_command_ms) < 1e-6
+    assert sum(len(r.realtime.prediction_to_command_ms) for r in res.records) > 0
+    assert rt["prediction_to_command_ms_p50"] > 0 and rt["command_plan_ms_p50"] > 0
     json.dumps(s)
 
 

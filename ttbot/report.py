@@ -81,6 +81,15 @@ def print_table(s: dict[str, Any]) -> None:
                 f"{rt['late_plans']} of {rt['commands']} (median {_fmt(rt['late_ms_p50'])} ms)",
             ),
             (
+                "  obs -> prediction p50 / p99",
+                f"{_fmt(rt['obs_to_prediction_ms_p50'])} / {_fmt(rt['obs_to_prediction_ms_p99'])} ms",
+            ),
+            (
+                "  prediction -> command",
+                f"{_fmt(rt['prediction_to_command_ms_p50'])} / {_fmt(rt['prediction_to_command_ms_p99'])} ms "
+                f"(its plan {_fmt(rt['command_plan_ms_p50'])} / {_fmt(rt['command_plan_ms_p99'])} ms)",
+            ),
+            (
                 "  world lag p50 / p99 / max",
                 f"{_fmt(rt['world_lag_ms_p50'])} / {_fmt(rt['world_lag_ms_p99'])} / "
                 f"{_fmt(rt['world_lag_ms_max'])} ms ({_fmt(rt['steps_behind_share'], True)} of steps behind)",

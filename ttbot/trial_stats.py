@@ -77,6 +77,11 @@ def realtime_summary(records: list[TrialRecord]) -> dict[str, Any]:
         "world_lag_ms_p99": stats.percentile(lag, 99),
         "world_lag_ms_max": max(lag) if lag else None,
         "steps_behind_share": sum(rt.steps_behind for rt in rts) / steps if steps else None,
+        **{
+            f"{leg}_ms_{q}": stats.percentile([v for rt in rts for v in getattr(rt, f"{leg}_ms")], p)
+            for leg in ("obs_to_prediction", "prediction_to_command", "command_plan")
+            for q, p in (("p50", 50), ("p99", 99))
+        },
     }
 
 

@@ -52,6 +52,13 @@ class RealtimeCounts:
         world_lag_ms: at each camera trigger, how far the world's clock was behind the wall clock [ms].
         steps_behind: physics steps run more than one step behind the wall clock (catching up) [-].
         steps: physics steps of the trial [-].
+        obs_to_prediction_ms, prediction_to_command_ms: for each command whose frame's observation and
+            prediction both reached the world, the two legs of its observation-to-command latency
+            (`TrialRecord.obs_to_command_ms`): the observation's arrival to its prediction's (the
+            predictor's wait and update), and the prediction's to the command's (the planner's wait,
+            plan and hand-over), wall time as the world's subscribers stamped them [ms].
+        command_plan_ms: the planner's own wall time on each of those commands' frames (`PlanSummary.
+            plan_ms`) [ms].
     """
 
     frames_dropped: int = 0
@@ -62,6 +69,9 @@ class RealtimeCounts:
     world_lag_ms: list[float] = field(default_factory=list)
     steps_behind: int = 0
     steps: int = 0
+    obs_to_prediction_ms: list[float] = field(default_factory=list)
+    prediction_to_command_ms: list[float] = field(default_factory=list)
+    command_plan_ms: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -115,6 +125,8 @@ class SimNode:
         self.obs_monitor: Queue[BallObservation] = bus.queue("observation", BallObservation)
         self.obs_monitor.stamp_arrivals()
         self.pred_monitor: Queue[BallPrediction] = bus.queue("prediction", BallPrediction)
+        if realtime:
+            self.pred_monitor.stamp_arrivals()
         self.pred_acks: Queue[Ack] = bus.queue("ack/predictor", Ack)
         self.plan_monitor: Queue[PlanSummary] = bus.queue("plan", PlanSummary)
         # real time: perception's acks count the frames it processed (lockstep: every frame)
@@ -263,7 +275,7 @@ class SimNode:
         time.sleep(REALTIME_SETTLE_S)  # the nodes take up the new trial before its first frame
         command_frame: list[tuple[int, float]] = []
         plans: list[tuple[float, PlanSummary]] = []  # (arrival, summary)
-        preds: list[BallPrediction] = []
+        preds: list[tuple[float, BallPrediction]] = []  # (arrival, prediction)
         seen_events, step_dt = 0, w.world.model.opt.timestep
         origin = time.perf_counter() - w.t  # wall time at sim time 0
         while not w.done:
@@ -278,7 +290,7 @@ class SimNode:
                 rt.world_lag_ms.append(max(0.0, 1000.0 * (time.perf_counter() - origin - w.t)))
             arrived = [(self.commands.arrivals.get(), c) for c in self.commands.drain()]
             plans += [(self._plan_arrival(), p) for p in self.plan_monitor.drain()]
-            preds += self.pred_monitor.drain()
+            preds += [(self._prediction_arrival(), p) for p in self.pred_monitor.drain()]
             self._apply_arrived(rec, arrived, plans, command_frame)
             w.step()
             rt.steps += 1
@@ -292,14 +304,40 @@ class SimNode:
                 rt.steps_behind += 1
         time.sleep(REALTIME_SETTLE_S)  # the last messages of the trial arrive
         plans += [(self._plan_arrival(), p) for p in self.plan_monitor.drain()]
-        preds += self.pred_monitor.drain()
+        preds += [(self._prediction_arrival(), p) for p in self.pred_monitor.drain()]
         rt.frames_dropped = rec.frames - sum(1 for a in self.perception_acks.drain() if a.trial == trial)
         rt.predictions = len(preds)
         planned_on = sum(1 for a in self.acks.drain() if a.trial == trial)
         rt.predictions_superseded = max(0, len(preds) - planned_on)
         self.pred_acks.drain()
-        self._finish(rec, w, command_frame, preds, [p for _, p in plans])
+        obs_arrival = self._finish(rec, w, command_frame, [p for _, p in preds], [p for _, p in plans])
+        self._latency_legs(rec, command_frame, obs_arrival, preds, plans)
         return rec
+
+    def _latency_legs(
+        self,
+        rec: TrialRecord,
+        command_frame: list[tuple[int, float]],
+        obs_arrival: dict[int, float],
+        preds: list[tuple[float, BallPrediction]],
+        plans: list[tuple[float, PlanSummary]],
+    ) -> None:
+        """Real time: split each command's observation-to-command latency at its frame's prediction
+        (`RealtimeCounts.obs_to_prediction_ms`, `prediction_to_command_ms`, `command_plan_ms`). Frame
+        numbers restart with each trial, so a prediction counts only when it arrived after the
+        observation of its frame in this trial, and a plan only when it is of this trial."""
+        rt = rec.realtime
+        assert rt is not None
+        plan_ms = {p.seq: p.plan_ms for _, p in plans if p.trial == rec.index}
+        for seq, arrival in command_frame:
+            obs = obs_arrival.get(seq)
+            pred = next((a for a, p in preds if p.seq == seq and obs is not None and a >= obs), None)
+            if obs is None or pred is None or pred > arrival:
+                continue
+            rt.obs_to_prediction_ms.append(1000.0 * (pred - obs))
+            rt.prediction_to_command_ms.append(1000.0 * (arrival - pred))
+            if seq in plan_ms:
+                rt.command_plan_ms.append(plan_ms[seq])
 
     def _apply_arrived(
         self,
@@ -328,6 +366,10 @@ class SimNode:
         assert self.plan_monitor.arrivals is not None
         return self.plan_monitor.arrivals.get()
 
+    def _prediction_arrival(self) -> float:
+        assert self.pred_monitor.arrivals is not None
+        return self.pred_monitor.arrivals.get()
+
     def _settle(self, frames: int) -> None:
         """Wait until the bystander subscriptions have every message of the trial."""
         end = time.monotonic() + self.timeout_s
@@ -355,7 +397,9 @@ class SimNode:
         command_frame: list[tuple[int, float]],
         preds: list[BallPrediction],
         plans: list[PlanSummary],
-    ) -> None:
+    ) -> dict[int, float]:
+        """Fill `rec` from the trial's end: outcome, events, prediction errors, latencies, plans; return
+        the wall time at which each frame's observation reached the world, by frame."""
         ref = w.referee
         rec.faults = w.faults.counts.as_dict() if w.faults.faults.any else {}
         rec.outcome = ref.outcome or Outcome.MISSED
@@ -395,3 +439,4 @@ class SimNode:
             planned = [p for p in plans if not math.isnan(p.hit_t)]
             if planned:
                 rec.planned_hit = planned[-1].hit_pos
+        return obs_arrival
