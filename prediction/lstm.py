@@ -3,7 +3,12 @@
 Two networks (the seed paper's "dual LSTM"; Lin et al. 2020 use one for the flight and one for the
 bounce), each reading the recent observation window (sequence length 15) together with the physics
 model's own estimate, each outputting a correction, so that with the networks off the predictor is
-the physics model:
+the physics model.
+
+The window is the same length of time whatever the camera rate: the observations are read at the
+15 times t - k `WINDOW_DT_S` (k = 14 ... 0, linearly interpolated between the observations), so a
+network trained on 150 Hz tracks reads a 50 Hz or a 300 Hz rig's ball as it learned it
+(`observation_window`). The networks are used once the track spans the window (`window_ready`).
 
 - flight: correction of the filter's current state (p [m], v [m/s], w [rad/s]), the bias of the
   estimate where spin is barely observable;
@@ -37,6 +42,8 @@ from ttbot.errors import ConfigError
 FloatArray = NDArray[np.float64]
 
 SEQ_LEN = 15
+WINDOW_DT_S = 1.0 / 150.0  # spacing of the window's samples [s]: the real training tracks' own rate
+WINDOW_S = (SEQ_LEN - 1) * WINDOW_DT_S  # the window's length [s]
 PURE_DT_S = 0.02
 PURE_HORIZON_S = 0.8
 N_PURE = round(PURE_HORIZON_S / PURE_DT_S)
@@ -124,16 +131,24 @@ class DualLSTM(nn.Module):
         self.pure = CorrectionLSTM(PURE_IN, PURE_OUT, self.config)
 
 
-def _window_base(win_t: FloatArray, win_xyz: FloatArray, t: float) -> tuple[FloatArray, FloatArray]:
-    """Relative times [s] and positions [m] of a window, front-padded to SEQ_LEN by repeating the oldest."""
-    n = len(win_t)
-    if n == 0:
+def window_ready(win_t: FloatArray, t: float) -> bool:
+    """Whether observations at the times `win_t` [s] (oldest first) span the window that ends at `t`
+    [s] (up to half a sample spacing: stamps jitter): then the networks may read it."""
+    return len(win_t) >= 2 and t - float(win_t[0]) >= WINDOW_S - 0.5 * WINDOW_DT_S
+
+
+def observation_window(win_t: FloatArray, win_xyz: FloatArray, t: float) -> tuple[FloatArray, FloatArray]:
+    """The window the networks read: relative times [s] (SEQ_LEN,) and positions [m] (SEQ_LEN, 3) at
+    t - k `WINDOW_DT_S`, k = SEQ_LEN - 1 ... 0, linearly interpolated between the observations at
+    `win_t` (oldest first) and `win_xyz`; a time before the oldest observation takes the oldest (its
+    time and position: front padding of a track shorter than the window). Pass every observation of
+    the last `WINDOW_S` and one before it, whatever their rate."""
+    win_t = np.asarray(win_t, dtype=np.float64)
+    if win_t.size == 0:
         raise ValueError("empty observation window")
-    if n < SEQ_LEN:
-        pad = SEQ_LEN - n
-        win_t = np.concatenate([np.full(pad, win_t[0]), win_t])
-        win_xyz = np.concatenate([np.repeat(win_xyz[:1], pad, axis=0), win_xyz])
-    return win_t[-SEQ_LEN:] - t, win_xyz[-SEQ_LEN:]
+    at = np.maximum(t + (np.arange(SEQ_LEN) - (SEQ_LEN - 1)) * WINDOW_DT_S, win_t[0])
+    xyz = np.stack([np.interp(at, win_t, win_xyz[:, k]) for k in range(3)], axis=1)
+    return at - t, xyz
 
 
 def flight_features(
@@ -146,12 +161,12 @@ def flight_features(
 ) -> FloatArray:
     """Flight network input (SEQ_LEN, FLIGHT_IN).
 
-    Per step: the observation's offset [m] from the estimate's constant-velocity line through its
-    position at `t` (gravity, drag and Magnus show as curvature), the time offset [s]; then, repeated
-    on every step, the estimate (p, v, w), the log standard deviations of its p, v, w blocks and
-    whether the filter has seen the bounce.
+    Per step of the window (`observation_window`): its position's offset [m] from the estimate's
+    constant-velocity line through its position at `t` (gravity, drag and Magnus show as
+    curvature), the time offset [s]; then, repeated on every step, the estimate (p, v, w), the log
+    standard deviations of its p, v, w blocks and whether the filter has seen the bounce.
     """
-    dt, xyz = _window_base(win_t, win_xyz, t)
+    dt, xyz = observation_window(win_t, win_xyz, t)
     p, v, w = state[0:3], state[3:6], state[6:9]
     resid = xyz - (p + dt[:, None] * v)
     d = np.diag(cov)
@@ -169,8 +184,8 @@ def bounce_features(flight_feat: FloatArray, t_b: float, p_b: FloatArray, v_out:
 
 def pure_features(win_t: FloatArray, win_xyz: FloatArray, t: float) -> FloatArray:
     """Ablation input (SEQ_LEN, PURE_IN): positions [m] relative to the newest observation, times [s]."""
-    dt, xyz = _window_base(win_t, win_xyz, t)
-    return np.concatenate([xyz - win_xyz[-1], dt[:, None]], axis=1)
+    dt, xyz = observation_window(win_t, win_xyz, t)
+    return np.concatenate([xyz - xyz[-1], dt[:, None]], axis=1)
 
 
 def save(model: DualLSTM, path: str) -> None:

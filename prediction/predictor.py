@@ -5,7 +5,10 @@
 - "physics": the filter's state rolled forward by the flight and bounce model;
 - "hybrid": the same, with the dual LSTM's corrections: the flight network corrects the state the
   rollout starts from, the bounce network the first predicted bounce (the rollout restarts from
-  the corrected rebound). With fewer than `min_window` observations it is the physics prediction;
+  the corrected rebound). Until the track spans the networks' window (`lstm.window_ready`, 93 ms of
+  observations at any rate), and once the filter has seen the bounce, it is the physics prediction
+  (`correct_after_bounce`: the flight network's correction after the bounce helped on its own
+  training tracks and cost on held-out ones, at every frame rate tried);
 - "lstm": the ablation network alone, future positions from the observation window.
 
 The hitting plane is x = `hit_plane_x_m`; the prediction reports the first crossing of it while
@@ -49,7 +52,10 @@ class PredictorConfig:
         horizon_s: how far ahead to predict [s].
         beyond_plane_m: the prediction ends once the ball is this far behind the hitting plane [m].
         rollout_dt_s: RK4 step and sample spacing of the predicted trajectory [s].
-        min_window: observations in the track before the networks are used [-].
+        correct_after_bounce: also correct the flight after the bounce (hybrid). Off: on the held-out
+            launcher tracks the correction cost 8 mm at 300 ms after the bounce (150 Hz; 12-16 mm at
+            75 and 50 Hz) where it gained 8 mm on the training tracks, and it was no better at 100
+            and 200 ms.
         weights: state-dict file of the networks ("" = the shipped default).
         estimator: the filter's settings (its physics is the rollout's model too).
         lstm: the networks' shape.
@@ -60,7 +66,7 @@ class PredictorConfig:
     horizon_s: float = 0.8
     rollout_dt_s: float = 0.02
     beyond_plane_m: float = 0.6
-    min_window: int = lstm.SEQ_LEN
+    correct_after_bounce: bool = False
     weights: str = ""
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     lstm: lstm.LSTMConfig = field(default_factory=lstm.LSTMConfig)
@@ -71,7 +77,6 @@ class PredictorConfig:
         check_range(self, "horizon_s", 0.05, 3.0)
         check_range(self, "rollout_dt_s", 1e-3, 0.05)
         check_range(self, "beyond_plane_m", 0.0, 10.0)
-        check_range(self, "min_window", 3, 1000)
 
 
 def load_networks(path: str | Path = "", config: lstm.LSTMConfig | None = None) -> tuple[lstm.DualLSTM, str]:
@@ -259,15 +264,18 @@ class Predictor:
         cfg = self.config
         phys = self._phys
         stop = cfg.hit_plane_x_m - cfg.beyond_plane_m
-        if mode == "physics" or self.networks is None or est.n_obs < cfg.min_window:
+        win_t, win_xyz = self.estimator.window(self.estimator.config.history)
+        if mode == "physics" or self.networks is None or not lstm.window_ready(win_t, est.t):
             return physics_track(est, cfg.horizon_s, phys, stop_below_x=stop)
-        win_t, win_xyz = self.estimator.window(lstm.SEQ_LEN)
         if mode == "lstm":
             return pure_track(self.networks.pure, win_t, win_xyz, est.t)
+        bounced = self.estimator.bounced
+        if bounced and not cfg.correct_after_bounce:
+            return physics_track(est, cfg.horizon_s, phys, stop_below_x=stop)
         state = np.concatenate([est.pos, est.vel, est.spin])
-        ff = lstm.flight_features(win_t, win_xyz, est.t, state, est.cov, self.estimator.bounced)
+        ff = lstm.flight_features(win_t, win_xyz, est.t, state, est.cov, bounced)
         fc = _run(self.networks.flight, ff)
-        if self.estimator.bounced:
+        if bounced:
             return physics_track(est, cfg.horizon_s, phys, flight_corr=fc, stop_below_x=stop)
         x = state + fc
         r1 = rollout(

@@ -70,7 +70,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -86,6 +86,7 @@ HIT_PLANE_X_M = -1.6  # the predictor's hitting plane (`PredictorConfig.hit_plan
 EXTEND_S = 1.0  # physics extension of the truth beyond the recording [s]
 MAX_JITTER_S = 0.008  # stamps farther than this from the frame times: keep the stamps [s]
 TARGETS = ("effective", "measured")
+THINNED = (2, 3)  # the training flights are also seen at a half and a third of their frame rate
 
 
 @dataclass(frozen=True, eq=False)
@@ -257,6 +258,14 @@ def mirrored(track: RecordedTrack) -> RecordedTrack:
     pos[:, 1] *= -1.0
     spin = None if track.spin is None else np.array(track.spin) * np.array([-1.0, 1.0, -1.0])
     return RecordedTrack(t=track.t, pos=pos, spin=spin, source_line=track.source_line)
+
+
+def thinned(flight: RealFlight, k: int) -> RealFlight:
+    """The same flight seen by a slower rig: every `k`-th stamp and position as its observations, its
+    truth (positions, effective states, bounce) still from every sample. The networks learn from the
+    training flights at their own rate and at 1/k of it (`THINNED`: 75 and 50 Hz from the 150 Hz
+    launcher tracks), so that another rig's rate is no new ground to them. Never for validation."""
+    return replace(flight, obs_t=flight.obs_t[::k], obs_xyz=flight.obs_xyz[::k])
 
 
 def validation_mask(tracks: Sequence[RecordedTrack]) -> NDArray[np.bool_]:

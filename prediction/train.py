@@ -198,12 +198,14 @@ def extract(
             if not est.update(float(t), z):
                 continue
             e = est.estimate()
-            if e is None or e.n_obs < lstm.SEQ_LEN or e.t >= tr.hit_t or e.t != float(t):
+            if e is None or e.t >= tr.hit_t or e.t != float(t):
+                continue
+            win_t, win_xyz = est.window(est_cfg.history)
+            if not lstm.window_ready(win_t, e.t):
                 continue
             k += 1
             if k % every:
                 continue
-            win_t, win_xyz = est.window(lstm.SEQ_LEN)
             state = np.concatenate([e.pos, e.vel, e.spin])
             truth = np.concatenate(
                 [tr.true_pos(e.t)]

@@ -22,18 +22,44 @@ def examples():
 
 
 def test_feature_shapes_and_padding():
-    """Short windows are front-padded to the sequence length; features have the documented widths."""
-    t = np.arange(5) * 0.005
+    """A window shorter than the networks' is front-padded with its oldest observation (time and
+    position); features have the documented widths."""
+    t = np.arange(5) * 0.005  # 20 ms of observations: the window's first steps lie before them
     xyz = np.stack([1.0 - 5 * t, 0 * t, 0.2 + t], axis=1)
     state = np.concatenate([xyz[-1], [-5.0, 0.0, 1.0], [0.0, -50.0, 0.0]])
     f = lstm.flight_features(t, xyz, float(t[-1]), state, np.eye(9) * 1e-4, False)
     assert f.shape == (lstm.SEQ_LEN, lstm.FLIGHT_IN)
-    np.testing.assert_allclose(
-        f[: lstm.SEQ_LEN - 5, 0:4], np.repeat(f[lstm.SEQ_LEN - 5 : lstm.SEQ_LEN - 4, 0:4], 10, 0)
-    )
+    before = int(np.sum(float(t[-1]) + (np.arange(lstm.SEQ_LEN) - lstm.SEQ_LEN + 1) * lstm.WINDOW_DT_S < 0))
+    assert before == lstm.SEQ_LEN - 4  # 0.02 s back covers 4 steps of 1/150 s after t = 0
+    np.testing.assert_allclose(f[:before, 0:4], np.repeat(f[before - 1 : before, 0:4], before, 0))
+    np.testing.assert_allclose(f[before - 1, 3], -float(t[-1]))  # the oldest observation's time offset
+    assert not lstm.window_ready(t, float(t[-1]))
     b = lstm.bounce_features(f, 0.2, np.array([-0.5, 0.1, 0.02]), np.array([-4.0, 0.0, 2.5]))
     assert b.shape == (lstm.SEQ_LEN, lstm.BOUNCE_IN)
     assert lstm.pure_features(t, xyz, float(t[-1])).shape == (lstm.SEQ_LEN, lstm.PURE_IN)
+
+
+def test_the_window_reads_the_same_flight_alike_at_any_camera_rate():
+    """50, 150 and 300 Hz observations of one flight give the networks the same window to within the
+    chords' sag (< 1 mm), and each is ready once it spans the window: a network trained on one rate
+    reads another rig's ball as it learned it."""
+
+    def ball(t: np.ndarray) -> np.ndarray:  # a falling, curving ball [m]
+        return np.stack([1.0 - 6.0 * t, 0.3 * t + 2.0 * t**2, 0.3 + 1.0 * t - 4.9 * t**2], axis=1)
+
+    t_now = 0.2
+    state = np.concatenate([ball(np.array([t_now]))[0], [-6.0, 1.1, -0.96], [0.0, -80.0, 0.0]])
+    feats = []
+    for hz in (50.0, 150.0, 300.0):
+        t = np.arange(0.0, t_now + 1e-9, 1.0 / hz)
+        assert lstm.window_ready(t, t_now)
+        assert not lstm.window_ready(t[t > t_now - 0.08], t_now)  # 80 ms do not span the window
+        feats.append(lstm.flight_features(t, ball(t), t_now, state, np.eye(9) * 1e-4, False))
+    for f in feats[1:]:
+        np.testing.assert_allclose(f[:, 0:3], feats[0][:, 0:3], atol=1e-3)
+        np.testing.assert_allclose(f[:, 3:], feats[0][:, 3:], atol=1e-12)
+    offsets = (np.arange(lstm.SEQ_LEN) - lstm.SEQ_LEN + 1) * lstm.WINDOW_DT_S
+    np.testing.assert_allclose(feats[0][:, 3], offsets)
 
 
 def test_examples_have_finite_targets(examples):

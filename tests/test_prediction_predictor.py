@@ -87,6 +87,34 @@ def test_hybrid_with_networks_off_is_the_physics_model(flights):
         assert pb.model == "hybrid"
 
 
+def test_after_the_bounce_the_hybrid_flies_the_physics_model_unless_asked(flights):
+    """The shipped networks correct the flight up to the bounce; after it the hybrid is the physics
+    prediction, and with `correct_after_bounce` the flight network corrects it there too."""
+    tr = _hittable(flights)[0]
+    nets, _ = load_networks()
+    runs = {}
+    for key, cfg in (
+        ("physics", PredictorConfig(mode="physics")),
+        ("hybrid", PredictorConfig(mode="hybrid")),
+        ("after", PredictorConfig(mode="hybrid", correct_after_bounce=True)),
+    ):
+        pred = Predictor(cfg, networks=nets if key != "physics" else None)
+        before = _stream(pred, tr, tr.bounce_t - 0.03)
+        assert before is not None and not pred.estimator.bounced
+        runs[key] = (before, _stream(pred, tr, tr.hit_t - 0.05))
+        assert pred.estimator.bounced
+    (pb, pa), (hb, ha), (ab, aa) = runs["physics"], runs["hybrid"], runs["after"]
+
+    def moved(a: BallPrediction, b: BallPrediction) -> float:  # largest difference of common samples [m]
+        k = min(len(a.times), len(b.times))
+        return float(np.abs(a.samples[:k] - b.samples[:k]).max())
+
+    assert moved(hb, pb) > 1e-4  # corrected before the bounce
+    np.testing.assert_array_equal(ha.samples, pa.samples)  # not after it
+    np.testing.assert_array_equal(ab.samples, hb.samples)  # the option changes nothing before it
+    assert moved(aa, pa) > 1e-4  # and corrects after it
+
+
 def test_reset_forgets_the_track(flights):
     """After reset() the predictor has no prediction until a new track starts."""
     pred = Predictor(PredictorConfig(mode="physics"))

@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from prediction import identify
+from prediction import identify, lstm
 from prediction import real_flights as rf
 from prediction import train as tr
 from prediction.estimator import EstimatorConfig
@@ -181,3 +181,22 @@ def test_position_space_targets_agree_with_the_state_targets():
     fixed_b = err - np.einsum("mkci,mi->mkc", jac, by)
     before_b, after_b = (np.median(np.linalg.norm(a[mask], axis=-1)) for a in (err, fixed_b))
     assert after_b < 0.2 * before_b and after_b < 0.006
+
+
+def test_a_thinned_flight_keeps_its_truth_and_gives_slower_windows(one):
+    """`thinned`: every k-th observation, the truth untouched; its examples read windows of the same
+    length in time as the full-rate flight's (the networks' window is rate-independent)."""
+    _, _, f, _ = one
+    g = rf.thinned(f, 3)
+    np.testing.assert_array_equal(g.obs_t, f.obs_t[::3])
+    np.testing.assert_array_equal(g.obs_xyz, f.obs_xyz[::3])
+    for name in ("times", "pos", "vel", "spin", "smooth_pos"):
+        assert getattr(g, name) is getattr(f, name)
+    assert g.bounce_t == f.bounce_t and g.hit_t == f.hit_t
+    full, slow = (tr.extract([x], EstimatorConfig(), every=1) for x in (f, g))
+    assert 0 < len(slow) < len(full) / 2
+    # the window's time offsets are the same whatever the rate (column 3 of the flight input), but for
+    # its oldest step, padded by up to half a step where the track only just spans the window
+    a, b = slow.flight_x[:, :, 3], full.flight_x[: len(slow), :, 3]
+    np.testing.assert_allclose(a[:, 1:], b[:, 1:], atol=1e-6)
+    np.testing.assert_allclose(a[:, 0], b[:, 0], atol=0.5 * lstm.WINDOW_DT_S + 1e-6)

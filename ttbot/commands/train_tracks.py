@@ -199,8 +199,10 @@ def _real_examples(
     from prediction import train as tr
     from ttbot.errors import InputError
 
-    # the training split and its mirror image (y -> -y), the validation split as recorded
+    # the training split and its mirror image (y -> -y), each also at a half and a third of its rate;
+    # the validation split as recorded
     f_train = real_flights.flights(train_tracks + [real_flights.mirrored(t) for t in train_tracks])
+    f_train += [real_flights.thinned(f, k) for k in real_flights.THINNED for f in f_train]
     f_val = real_flights.flights(val_tracks)
     try:
         ex = tr.extract(f_train, est_cfg, every=1, leads=True)
@@ -311,6 +313,8 @@ def _data_card(
     the simulated flights."""
     import hashlib
 
+    from prediction import real_flights
+
     return {
         "tracks": {
             "file": Path(args.tracks).name,
@@ -320,9 +324,11 @@ def _data_card(
             "tracks_train": len(train_tracks),
             "tracks_val": len(val_tracks),
             "val_lines": [t.source_line for t in val_tracks],
-            "flights_train_with_mirrored": len(real.f_train),
+            "flights_train_with_mirrored_and_thinned": len(real.f_train),
             "flights_val": len(real.f_val),
             "mirrored": "each training track also mirrored in y = 0 (prediction.real_flights.mirrored)",
+            "thinned": "each of those also seen at 1/k of its frame rate, k in "
+            f"{list(real_flights.THINNED)} (prediction.real_flights.thinned)",
             "train_examples": len(real.ex),
             "val_examples": len(real.exv),
             "train_bounce_examples": len(real.ex.bounce_idx),
