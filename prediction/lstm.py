@@ -8,7 +8,9 @@ the physics model.
 The window is the same length of time whatever the camera rate: the observations are read at the
 15 times t - k `WINDOW_DT_S` (k = 14 ... 0, linearly interpolated between the observations), so a
 network trained on 150 Hz tracks reads a 50 Hz or a 300 Hz rig's ball as it learned it
-(`observation_window`). The networks are used once the track spans the window (`window_ready`).
+(`observation_window`). The networks are used once the track spans the window (`window_ready`);
+the filter keeps its last `EstimatorConfig.history` observations (40), enough up to about 420 Hz:
+a faster rig needs a longer history, or its networks never start.
 
 - flight: correction of the filter's current state (p [m], v [m/s], w [rad/s]), the bias of the
   estimate where spin is barely observable;
