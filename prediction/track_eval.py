@@ -2,9 +2,11 @@
 
 A tracks file is JSON Lines, one recorded flight a line, world frame, SI:
 `{"t": [s, ...], "pos": [[x, y, z], ...]}` with an optional `"spin": [wx, wy, wz]` [rad/s] (the
-measured spin, one vector per track; null: not measured); other keys are ignored. Blank lines and
-lines starting with `#` are skipped. Every line is validated before anything runs: a bad line raises
-`InputError` naming the file and the line.
+measured spin, one vector per track; null: not measured); other keys are ignored. A position may be
+null: the ball was not seen in that frame (the sample is left out and counted, `samples_not_seen`).
+Times are seconds: a track whose median step exceeds `MAX_MEDIAN_STEP_S` is refused (milliseconds,
+most likely). Blank lines and lines starting with `#` are skipped. Every line is validated before
+anything runs: a bad line raises `InputError` naming the file and the line.
 
 Scoring: each track's positions are fed in order, without noise, to a fresh `Predictor` per mode
 (no covariance: the filter's default observation noise). After each observation from the
@@ -41,6 +43,7 @@ MODES = ("physics", "hybrid")
 PHASES = ("before_bounce", "across_bounce", "after_bounce")
 FIRST_QUERY = 8  # the first observation (1-based) after which the modes predict
 BOUNCE_MAX_Z_M = 0.06  # a recorded bounce is a local minimum of z below this height [m]
+MAX_MEDIAN_STEP_S = 0.1  # a ball track's samples are closer in time than this [s] (10 Hz)
 
 
 @dataclass(frozen=True)
@@ -52,12 +55,15 @@ class RecordedTrack:
         pos: ball centres [m] (N, 3).
         spin: the measured spin [rad/s] (3,), or None where not measured.
         source_line: the line of the tracks file it was read from (1-based) [-].
+        missing: samples of the line whose position was null (the ball not seen), left out of `t`
+            and `pos` [-].
     """
 
     t: FloatArray
     pos: FloatArray
     spin: FloatArray | None
     source_line: int
+    missing: int = 0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "t", frozen_array(self.t, (-1,)))
@@ -100,20 +106,33 @@ def parse_track(obj: dict[str, Any], where: str, line: int) -> RecordedTrack:
     if not isinstance(pos_raw, list):
         raise InputError(f"{where}: 'pos' must be a list of [x, y, z] [m], got {type(pos_raw).__name__}")
     t = [_number(where, f"'t' sample {i}", v) for i, v in enumerate(t_raw)]
-    pos = []
-    for i, p in enumerate(pos_raw):
-        if not isinstance(p, list) or len(p) != 3:
-            raise InputError(f"{where}: 'pos' sample {i} must be a list of 3 numbers, got {p!r:.60}")
-        pos.append([_number(where, f"'pos' sample {i}", v) for v in p])
-    if len(t) != len(pos):
-        raise InputError(f"{where}: 't' has {len(t)} samples but 'pos' has {len(pos)}")
-    if len(t) < 2:
-        raise InputError(f"{where}: a track needs at least 2 samples, got {len(t)}")
+    if len(t) != len(pos_raw):
+        raise InputError(f"{where}: 't' has {len(t)} samples but 'pos' has {len(pos_raw)}")
     back = next((i for i in range(1, len(t)) if t[i] < t[i - 1]), None)
     if back is not None:
         raise InputError(
             f"{where}: times must be non-decreasing: 't' sample {back} ({t[back]} s) "
             f"is before sample {back - 1} ({t[back - 1]} s)"
+        )
+    step = float(np.median(np.diff(t))) if len(t) > 2 else 0.0
+    if step > MAX_MEDIAN_STEP_S:
+        raise InputError(
+            f"{where}: 't' must be in seconds: its median step between samples is {step:.6g}, "
+            f"more than a ball track's {MAX_MEDIAN_STEP_S} s (milliseconds?)"
+        )
+    pos, seen = [], []
+    for i, p in enumerate(pos_raw):
+        if p is None:  # the ball not seen in that frame
+            continue
+        if not isinstance(p, list) or len(p) != 3:
+            raise InputError(
+                f"{where}: 'pos' sample {i} must be a list of 3 numbers (or null: not seen), got {p!r:.60}"
+            )
+        pos.append([_number(where, f"'pos' sample {i}", v) for v in p])
+        seen.append(t[i])
+    if len(seen) < 2:
+        raise InputError(
+            f"{where}: a track needs at least 2 samples with a position (not null), got {len(seen)}"
         )
     spin_raw = obj.get("spin")
     spin = None
@@ -121,7 +140,9 @@ def parse_track(obj: dict[str, Any], where: str, line: int) -> RecordedTrack:
         if not isinstance(spin_raw, list) or len(spin_raw) != 3:
             raise InputError(f"{where}: 'spin' must be a list of 3 numbers [rad/s], got {spin_raw!r:.60}")
         spin = np.array([_number(where, "'spin'", v) for v in spin_raw])
-    return RecordedTrack(t=np.array(t), pos=np.array(pos), spin=spin, source_line=line)
+    return RecordedTrack(
+        t=np.array(seen), pos=np.array(pos), spin=spin, source_line=line, missing=len(t) - len(seen)
+    )
 
 
 def read_tracks(path: str | Path) -> list[RecordedTrack]:
@@ -274,6 +295,7 @@ def summary(
     out: dict[str, Any] = {
         "n": len(tracks),
         "tracks_with_spin": sum(tr.spin is not None for tr in tracks),
+        "samples_not_seen": sum(tr.missing for tr in tracks),
         "tracks_with_bounce": sum(not math.isnan(recorded_bounce_t(tr)) for tr in tracks),
     }
     for q, suffix in ((50, ""), (90, "_p90")):

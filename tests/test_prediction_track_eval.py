@@ -119,6 +119,25 @@ def test_jittered_timestamps_still_score_finite_errors():
         assert all(isinstance(v, float) for v in out[mode].values())
 
 
+def test_positions_not_seen_are_left_out_and_counted(tmp_path):
+    """A null position is a frame where the ball was not seen: the track is scored from the frames
+    seen, as the same track without those samples would be, and the summary counts them."""
+    track, _ = flight([0.0, -40.0, 0.0])
+    lost = set(range(12, track.t.size, 7))
+    obj = {"t": track.t.tolist(), "pos": [None if i in lost else p for i, p in enumerate(track.pos.tolist())]}
+    f = tmp_path / "gaps.jsonl"
+    f.write_text(json.dumps(obj) + "\n")
+    (read,) = te.read_tracks(f)
+    keep = np.array([i not in lost for i in range(track.t.size)])
+    np.testing.assert_array_equal(read.t, track.t[keep])
+    np.testing.assert_array_equal(read.pos, track.pos[keep])
+    assert read.missing == len(lost)
+    thinned = te.RecordedTrack(t=track.t[keep], pos=track.pos[keep], spin=None, source_line=1)
+    a, b = te.score([read]), te.score([thinned])
+    np.testing.assert_array_equal(a.error_mm["physics"], b.error_mm["physics"])
+    assert te.summary(a, [read])["samples_not_seen"] == len(lost)
+
+
 GOOD = '{"t": [0.0, 0.01], "pos": [[1, 0, 0.3], [0.95, 0, 0.3]]}'
 BAD_LINES = [
     ("not json", "not valid JSON"),
@@ -138,6 +157,8 @@ BAD_LINES = [
     ('{"t": [0, 0.02, 0.01], "pos": [[1, 0, 0.3], [0.9, 0, 0.3], [0.8, 0, 0.3]]}', "non-decreasing"),
     ('{"t": [0], "pos": [[1, 0, 0.3]]}', "at least 2 samples"),
     ('{"t": [], "pos": []}', "at least 2 samples"),
+    ('{"t": [0, 0.01], "pos": [null, [0.9, 0, 0.3]]}', "at least 2 samples with a position"),
+    ('{"t": [0, 7, 14], "pos": [[1, 0, 0.3], [0.9, 0, 0.3], [0.8, 0, 0.3]]}', "must be in seconds"),
     ('{"t": [0, 0.01], "pos": [[1, 0, 0.3], [0.9, 0, 0.3]], "spin": [0, 1]}', "'spin' must be a list of 3"),
     ('{"t": [0, 0.01], "pos": [[1, 0, 0.3], [0.9, 0, 0.3]], "spin": 5}', "'spin' must be a list of 3"),
     ('{"t": [0, 0.01], "pos": [[1, 0, 0.3], [0.9, 0, 0.3]], "spin": [0, "x", 0]}', "'spin' must be a number"),

@@ -54,9 +54,9 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
         default="",
         metavar="FILE",
         help="score physics and hybrid on recorded ball tracks (JSON Lines of "
-        '{"t": [...], "pos": [[x, y, z], ...], "spin": [wx, wy, wz]?}) instead of simulated flights: '
-        "error at t + 100/200/300 ms after each observation from the 8th on, and the spin estimate's "
-        "error; --n, --seed, --distribution and --randomised are then ignored",
+        '{"t": [...], "pos": [[x, y, z] or null, ...], "spin": [wx, wy, wz]?}; null: not seen) instead of '
+        "simulated flights: error at t + 100/200/300 ms after each observation from the 8th on, and the "
+        "spin estimate's error; --n, --seed, --distribution and --randomised are then ignored",
     )
     p.add_argument("--n", type=int, default=200, help="held-out flights (default 200; ignored with --tracks)")
     p.add_argument(
@@ -175,7 +175,10 @@ def _eval_tracks(args: argparse.Namespace) -> int:
     modes = track_eval.MODES
     n = result["n"]
     print(f"{n} recorded track{'s' if n != 1 else ''} from {args.tracks}")
-    print(f"{result['tracks_with_bounce']} with a recorded bounce, {result['tracks_with_spin']} with spin")
+    print(
+        f"{result['tracks_with_bounce']} with a recorded bounce, {result['tracks_with_spin']} with spin, "
+        f"{result['samples_not_seen']} samples not seen (null)"
+    )
     print(f"networks {version}")
     print("error at t + lead after each observation from the 8th on [mm], median (p90)")
     print(f"{'lead':>8s} " + " ".join(f"{m:>19s}" for m in modes) + "  comparisons")
