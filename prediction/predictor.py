@@ -264,8 +264,10 @@ class Predictor:
         cfg = self.config
         phys = self._phys
         stop = cfg.hit_plane_x_m - cfg.beyond_plane_m
+        if mode == "physics" or self.networks is None:
+            return physics_track(est, cfg.horizon_s, phys, stop_below_x=stop)
         win_t, win_xyz = self.estimator.window(self.estimator.config.history)
-        if mode == "physics" or self.networks is None or not lstm.window_ready(win_t, est.t):
+        if not lstm.window_ready(win_t, est.t):
             return physics_track(est, cfg.horizon_s, phys, stop_below_x=stop)
         if mode == "lstm":
             return pure_track(self.networks.pure, win_t, win_xyz, est.t)
