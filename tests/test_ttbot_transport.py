@@ -69,6 +69,26 @@ def test_queue_receives_every_message_in_order_across_sessions(two_buses):
     assert [m.seq for m in q.drain()] == list(range(200))
 
 
+def test_a_stamped_queue_drains_each_message_with_its_arrival_time(two_buses):
+    """With `stamp_arrivals`, `drain_stamped` pairs every message, in order, with a non-decreasing wall
+    time of its arrival; without it, the call says what is missing."""
+    a, b = two_buses
+    q = b.queue("heartbeat", Heartbeat)
+    with pytest.raises(RuntimeError, match="stamp_arrivals"):
+        q.drain_stamped()
+    q.stamp_arrivals()
+    pub = a.publisher("heartbeat")
+    connect(pub, q)  # its probes do not decode: nothing queued
+    start = time.perf_counter()
+    for i in range(50):
+        pub.put(beat(i))
+    assert wait_for(lambda: q.counts.received == 50)
+    got = q.drain_stamped()
+    stamps = [t for t, _ in got]
+    assert [m.seq for _, m in got] == list(range(50))
+    assert stamps == sorted(stamps) and start <= stamps[0] and stamps[-1] <= time.perf_counter()
+
+
 def test_latest_keeps_only_the_newest(two_buses):
     """A keep-latest subscriber sees the newest sample, not the backlog."""
     a, b = two_buses

@@ -235,6 +235,12 @@ class Queue(Generic[T]):
         except queue.Empty:
             return None
 
+    def drain_stamped(self) -> list[tuple[float, T]]:
+        """Every sample waiting now, each with its arrival wall time [s] (`stamp_arrivals` first)."""
+        if self.arrivals is None:
+            raise RuntimeError(f"{self.key}: drain_stamped() needs stamp_arrivals() first")
+        return [(self.arrivals.get(), m) for m in self.drain()]  # each stamp is put before its sample
+
     def drain(self) -> list[T]:
         """Every sample waiting now."""
         out = []

@@ -288,9 +288,9 @@ class SimNode:
                 self.frames_pub.put(fs)
                 rec.frames += 1
                 rt.world_lag_ms.append(max(0.0, 1000.0 * (time.perf_counter() - origin - w.t)))
-            arrived = [(self.commands.arrivals.get(), c) for c in self.commands.drain()]
-            plans += [(self._plan_arrival(), p) for p in self.plan_monitor.drain()]
-            preds += [(self._prediction_arrival(), p) for p in self.pred_monitor.drain()]
+            arrived = self.commands.drain_stamped()
+            plans += self.plan_monitor.drain_stamped()
+            preds += self.pred_monitor.drain_stamped()
             self._apply_arrived(rec, arrived, plans, command_frame)
             w.step()
             rt.steps += 1
@@ -303,8 +303,8 @@ class SimNode:
             elif -ahead_s > step_dt:
                 rt.steps_behind += 1
         time.sleep(REALTIME_SETTLE_S)  # the last messages of the trial arrive
-        plans += [(self._plan_arrival(), p) for p in self.plan_monitor.drain()]
-        preds += [(self._prediction_arrival(), p) for p in self.pred_monitor.drain()]
+        plans += self.plan_monitor.drain_stamped()
+        preds += self.pred_monitor.drain_stamped()
         rt.frames_dropped = rec.frames - sum(1 for a in self.perception_acks.drain() if a.trial == trial)
         rt.predictions = len(preds)
         planned_on = sum(1 for a in self.acks.drain() if a.trial == trial)
@@ -331,8 +331,10 @@ class SimNode:
         plan_ms = {p.seq: p.plan_ms for _, p in plans if p.trial == rec.index}
         for seq, arrival in command_frame:
             obs = obs_arrival.get(seq)
-            pred = next((a for a, p in preds if p.seq == seq and obs is not None and a >= obs), None)
-            if obs is None or pred is None or pred > arrival:
+            if obs is None:
+                continue
+            pred = next((a for a, p in preds if p.seq == seq and a >= obs), None)
+            if pred is None or pred > arrival:
                 continue
             rt.obs_to_prediction_ms.append(1000.0 * (pred - obs))
             rt.prediction_to_command_ms.append(1000.0 * (arrival - pred))
@@ -361,14 +363,6 @@ class SimNode:
                 command_frame.append((cause[-1], arrival))
             w.command(traj, w.t)
             rec.commands += 1
-
-    def _plan_arrival(self) -> float:
-        assert self.plan_monitor.arrivals is not None
-        return self.plan_monitor.arrivals.get()
-
-    def _prediction_arrival(self) -> float:
-        assert self.pred_monitor.arrivals is not None
-        return self.pred_monitor.arrivals.get()
 
     def _settle(self, frames: int) -> None:
         """Wait until the bystander subscriptions have every message of the trial."""
@@ -425,9 +419,8 @@ class SimNode:
                     best = (lead, err)
             rec.prediction_error_at_hit_mm = best[1] if best else None
         obs_arrival: dict[int, float] = {}
-        assert self.obs_monitor.arrivals is not None
-        for obs in self.obs_monitor.drain():
-            obs_arrival[obs.seq] = self.obs_monitor.arrivals.get_nowait()
+        for arrival, obs in self.obs_monitor.drain_stamped():
+            obs_arrival[obs.seq] = arrival
             rec.observations += 1
         rec.obs_to_command_ms = [
             1000.0 * (arr - obs_arrival[seq]) for seq, arr in command_frame if seq in obs_arrival
