@@ -264,16 +264,15 @@ class Predictor:
         cfg = self.config
         phys = self._phys
         stop = cfg.hit_plane_x_m - cfg.beyond_plane_m
-        if mode == "physics" or self.networks is None:
+        bounced = self.estimator.bounced
+        after_bounce = mode == "hybrid" and bounced and not cfg.correct_after_bounce
+        if mode == "physics" or self.networks is None or after_bounce:
             return physics_track(est, cfg.horizon_s, phys, stop_below_x=stop)
         win_t, win_xyz = self.estimator.window(self.estimator.config.history)
         if not lstm.window_ready(win_t, est.t):
             return physics_track(est, cfg.horizon_s, phys, stop_below_x=stop)
         if mode == "lstm":
             return pure_track(self.networks.pure, win_t, win_xyz, est.t)
-        bounced = self.estimator.bounced
-        if bounced and not cfg.correct_after_bounce:
-            return physics_track(est, cfg.horizon_s, phys, stop_below_x=stop)
         state = np.concatenate([est.pos, est.vel, est.spin])
         ff = lstm.flight_features(win_t, win_xyz, est.t, state, est.cov, bounced)
         fc = _run(self.networks.flight, ff)

@@ -257,7 +257,7 @@ def mirrored(track: RecordedTrack) -> RecordedTrack:
     pos = np.array(track.pos)
     pos[:, 1] *= -1.0
     spin = None if track.spin is None else np.array(track.spin) * np.array([-1.0, 1.0, -1.0])
-    return RecordedTrack(t=track.t, pos=pos, spin=spin, source_line=track.source_line)
+    return replace(track, pos=pos, spin=spin)
 
 
 def thinned(flight: RealFlight, k: int) -> RealFlight:
