@@ -18,6 +18,10 @@ first bounce (`recorded_bounce_t`): "before" (query and target before it), "acro
 target at or after it) or "after" (both at or after it). The filter's spin estimate is compared with
 the measured spin after each of those observations before the recorded bounce (the bounce changes the
 spin; a launcher rig measures it before).
+
+`every` K > 1 scores the tracks as a rig at 1/K of their rate would see them: every K-th sample is
+an observation, the first of each track among them, while the truth (the recorded positions the
+predictions are compared with, and the recorded bounce) still comes from every sample.
 """
 
 from __future__ import annotations
@@ -197,6 +201,7 @@ def score(
     config: PredictorConfig | None = None,
     modes: Sequence[str] = MODES,
     leads_ms: Sequence[int] = LEADS_MS,
+    every: int = 1,
 ) -> Scores:
     """Score each mode on each track (module docstring).
 
@@ -207,7 +212,11 @@ def score(
         config: the predictors' settings; `mode` is replaced by each mode scored.
         modes: the modes compared.
         leads_ms: the leads [ms].
+        every: observe every `every`-th sample, a rig at 1/every of the tracks' rate (the truth
+            from every sample).
     """
+    if not (isinstance(every, int) and every >= 1):
+        raise InputError(f"every: a whole number of samples >= 1, got {every!r}")
     base = config or PredictorConfig()
     if networks is None and any(m != "physics" for m in modes):
         networks, _ = load_networks(base.weights, base.lstm)
@@ -218,7 +227,7 @@ def score(
         preds = {
             m: Predictor(replace(base, mode=m), networks=None if m == "physics" else networks) for m in modes
         }
-        _score_track(k, tr, preds, leads_ms, rows, errs, spin_errs)
+        _score_track(k, tr, preds, leads_ms, rows, errs, spin_errs, every)
     spin = np.array(spin_errs, dtype=np.float64).reshape(-1, 3)
     return Scores(
         track=np.array(rows["track"], dtype=np.int64),
@@ -240,17 +249,19 @@ def _score_track(
     rows: dict[str, list],
     errs: dict[str, list[float]],
     spin_errs: list[tuple[float, float, float]],
+    every: int = 1,
 ) -> None:
-    """Feed track number `k` to the fresh predictors `preds` (mode -> predictor) and append its
-    comparisons (module docstring) to `score`'s columns: `rows` (track, query time [s], lead [ms],
-    phase), `errs` (mode -> error [mm]) and `spin_errs` (`_spin_errors` [rad/s])."""
+    """Feed track number `k` (every `every`-th sample of it) to the fresh predictors `preds` (mode ->
+    predictor) and append its comparisons (module docstring) to `score`'s columns: `rows` (track,
+    query time [s], lead [ms], phase), `errs` (mode -> error [mm]) and `spin_errs` (`_spin_errors`
+    [rad/s])."""
     spin_from = preds.get("physics", next(iter(preds.values())))  # every mode runs the same filter
     t_bounce, t_end = recorded_bounce_t(tr), float(tr.t[-1])
-    for i in range(len(tr.t)):
+    for n, i in enumerate(range(0, len(tr.t), every)):
         t_now = float(tr.t[i])
         for pred in preds.values():
             pred.observe(t_now, tr.pos[i])
-        if i < FIRST_QUERY - 1:
+        if n < FIRST_QUERY - 1:
             continue
         est = spin_from.estimator.estimate()
         if tr.spin is not None and est is not None and not t_now >= t_bounce:  # measured before it

@@ -9,10 +9,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from prediction import identify
 from prediction import track_eval as te
 from prediction.physics import rollout
 from prediction.predictor import PredictorConfig
 from ttbot.cli import main
+from ttbot.errors import InputError
 
 RATE_HZ = 150.0
 START_POS, START_VEL = [1.2, 0.1, 0.30], [-5.0, -0.3, 0.8]  # bounces near x = -0.3, ends near x = -1.25
@@ -136,6 +138,55 @@ def test_positions_not_seen_are_left_out_and_counted(tmp_path):
     a, b = te.score([read]), te.score([thinned])
     np.testing.assert_array_equal(a.error_mm["physics"], b.error_mm["physics"])
     assert te.summary(a, [read])["samples_not_seen"] == len(lost)
+
+
+def test_every_kth_sample_is_observed_and_every_sample_is_the_truth():
+    """`every=4`: the predictors see what a rig at a quarter of the rate sees (the same predictions as
+    the thinned track's, after the same observations), but each comparison is with the full recording:
+    its errors differ from the thinned track's by at most the two truths' difference there."""
+    track, _ = flight([0.0, -40.0, 0.0])
+    k = 4  # 26.7 ms apart: the targets fall between the thinned samples (at a third, on them)
+    thin = te.RecordedTrack(t=track.t[::k], pos=track.pos[::k], spin=track.spin, source_line=1)
+    a, b = te.score([track], every=k), te.score([thin])
+    assert set(a.t_query) <= set(track.t[::k].tolist()) and a.t_query.min() == thin.t[te.FIRST_QUERY - 1]
+    assert a.lead_ms.size >= b.lead_ms.size  # the full recording lasts at least as long
+    # the same spin estimates, up to the recorded bounce (found in each recording's own samples)
+    n = min(a.spin_error_radps.size, b.spin_error_radps.size)
+    assert n > 0
+    np.testing.assert_array_equal(a.spin_error_radps[:n], b.spin_error_radps[:n])
+    shared = {(t, lead): i for i, (t, lead) in enumerate(zip(a.t_query, a.lead_ms, strict=True))}
+    idx = np.array([shared[(t, lead)] for t, lead in zip(b.t_query, b.lead_ms, strict=True)])
+    target = b.t_query + b.lead_ms / 1000.0
+    gap_mm = 1000.0 * np.array([np.linalg.norm(track.position_at(t) - thin.position_at(t)) for t in target])
+    for m in te.MODES:
+        diff = np.abs(a.error_mm[m][idx] - b.error_mm[m])
+        assert np.all(diff <= gap_mm + 1e-9)
+    assert np.any(np.abs(a.error_mm["physics"][idx] - b.error_mm["physics"]) > 1e-6)  # another truth
+    with pytest.raises(InputError, match="every"):
+        te.score([track], every=0)
+
+
+def test_held_out_and_every_on_the_command_line(tmp_path, capsys):
+    """`--held-out` scores only the tracks the identify split holds out; `--every` is reported with
+    the figures; either without --tracks is an error."""
+    tracks = [flight([0.0, -20.0 * i, 0.0])[0] for i in range(8)]
+    f = tmp_path / "tracks.jsonl"
+    f.write_text("".join(row(tr) + "\n" for tr in tracks))
+    held = identify.split([f"line {n}" for n in range(1, len(tracks) + 1)])
+    assert 0 < held.sum() < len(tracks)
+    assert main(["eval-prediction", "--tracks", str(f), "--held-out", "--every", "2", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["n"] == held.sum() and res["held_out"] is True and res["every"] == 2
+    one = tmp_path / "one.jsonl"
+    one.write_text(row(tracks[int(np.flatnonzero(held)[0])]) + "\n")
+    assert main(["eval-prediction", "--tracks", str(one), "--every", "2", "--json"]) == 0
+    first = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    if held.sum() == 1:
+        assert first["physics"] == res["physics"]
+    assert main(["eval-prediction", "--every", "2"]) == 2
+    assert main(["eval-prediction", "--held-out"]) == 2
+    assert main(["eval-prediction", "--tracks", str(f), "--every", "0"]) == 2
+    assert "--tracks" in capsys.readouterr().err
 
 
 GOOD = '{"t": [0.0, 0.01], "pos": [[1, 0, 0.3], [0.95, 0, 0.3]]}'

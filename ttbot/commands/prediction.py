@@ -58,6 +58,20 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
         "simulated flights: error at t + 100/200/300 ms after each observation from the 8th on, and the "
         "spin estimate's error; --n, --seed, --distribution and --randomised are then ignored",
     )
+    p.add_argument(
+        "--every",
+        type=int,
+        default=1,
+        metavar="K",
+        help="with --tracks: observe every K-th sample, as a rig at 1/K of the tracks' rate (the truth from "
+        "every sample; default 1)",
+    )
+    p.add_argument(
+        "--held-out",
+        action="store_true",
+        help="with --tracks: only the tracks that `ttbot identify` and `ttbot train` hold out for validation "
+        "(a fifth, by hash of 'line N'), the tracks the cards' and the README's held-out figures are on",
+    )
     p.add_argument("--n", type=int, default=200, help="held-out flights (default 200; ignored with --tracks)")
     p.add_argument(
         "--seed", type=int, default=0, help="held-out seed (flies seed 900000 + S; ignored with --tracks)"
@@ -127,6 +141,10 @@ def _rollout(args: argparse.Namespace) -> int:
 def _eval(args: argparse.Namespace) -> int:
     if args.tracks:
         return _eval_tracks(args)
+    if args.every != 1 or args.held_out:
+        from ttbot.errors import InputError
+
+        raise InputError("--every and --held-out choose among recorded tracks: give --tracks FILE")
     from prediction import evaluate
     from prediction.predictor import PredictorConfig, load_networks
 
@@ -157,11 +175,18 @@ def _eval_tracks(args: argparse.Namespace) -> int:
     from prediction.predictor import PredictorConfig, load_networks
 
     t0 = time.perf_counter()
+    check_count("--every", args.every)
     tracks = track_eval.read_tracks(args.tracks)  # every line validated before anything runs
+    if args.held_out:
+        from prediction.real_flights import validation_mask
+
+        tracks = [tr for tr, val in zip(tracks, validation_mask(tracks), strict=True) if val]
     networks, version = load_networks(args.weights)
-    scores = track_eval.score(tracks, networks, PredictorConfig(weights=args.weights))
+    scores = track_eval.score(tracks, networks, PredictorConfig(weights=args.weights), every=args.every)
     result = {
         **track_eval.summary(scores, tracks),
+        "every": args.every,
+        "held_out": args.held_out,
         "networks": version,
         "seconds": round(time.perf_counter() - t0, 1),
     }
@@ -174,7 +199,9 @@ def _eval_tracks(args: argparse.Namespace) -> int:
 
     modes = track_eval.MODES
     n = result["n"]
-    print(f"{n} recorded track{'s' if n != 1 else ''} from {args.tracks}")
+    which = " held out" if args.held_out else ""
+    rate = f", 1 sample in {args.every} observed" if args.every > 1 else ""
+    print(f"{n}{which} recorded track{'s' if n != 1 else ''} from {args.tracks}{rate}")
     print(
         f"{result['tracks_with_bounce']} with a recorded bounce, {result['tracks_with_spin']} with spin, "
         f"{result['samples_not_seen']} samples not seen (null)"
