@@ -16,6 +16,7 @@ import pytest
 import robots
 from perception.observation import BallObservation
 from perception.rig import load_rig
+from prediction.predictor import Predictor, PredictorConfig
 from prediction.types import BallPrediction
 from robots.trajectory import JointState, JointTrajectory
 from sim.flight import fly
@@ -25,6 +26,7 @@ from ttbot.messages import Ack, FrameSet, Heartbeat
 from ttbot.nodes.config import NodeConfig
 from ttbot.nodes.group import make_node
 from ttbot.nodes.liveness import Liveness, NodeFailure
+from ttbot.loss import LossModel
 from ttbot.transport import Bus, free_loopback_port, open_session
 
 
@@ -75,7 +77,7 @@ def test_free_running_predictor_and_planner_send_a_swing():
 class Served:
     """One node running in a thread on its own session, and a second session that talks to it."""
 
-    def __init__(self, name: str, prefix: str, free: bool) -> None:
+    def __init__(self, name: str, prefix: str, free: bool, loss: LossModel | None = None) -> None:
         port = free_loopback_port()
         self.session = open_session(listen=[f"tcp/127.0.0.1:{port}"])
         self.node_session = open_session(connect=[f"tcp/127.0.0.1:{port}"])
@@ -83,7 +85,7 @@ class Served:
         self.acks = self.bus.queue(f"ack/{name}", Ack)
         self.beats = self.bus.queue("heartbeat", Heartbeat)
         config = NodeConfig(prefix=prefix, predictor="physics", free=free, timeout_s=5.0)
-        self.node = make_node(name, Bus(self.node_session, prefix=prefix), config)
+        self.node = make_node(name, Bus(self.node_session, prefix=prefix, loss=loss), config)
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.failure: BaseException | None = None
@@ -213,5 +215,39 @@ def test_a_silent_node_is_declared_dead():
             while time.monotonic() < end:
                 liveness.check()
                 time.sleep(0.05)
+    finally:
+        served.close()
+
+
+def test_under_message_loss_a_lockstep_node_waits_for_a_late_input_and_skips_a_lost_one_at_once():
+    """Under the `loss` fault a lockstep node knows from the shared draws (`LossModel`) which of its inputs
+    were lost: it answers those frames at once, without data, and waits for every other input however late
+    it comes (here 80 ms after its frame's hand-over), so that a loaded machine plays the trials a quiet one
+    does. Its predictions are those of a `Predictor` fed the same surviving observations."""
+    loss = LossModel(0.3, seed=5)
+    served = Served("predictor", "lossy/predictor", free=False, loss=loss)
+    acks, observations = served.bus.publisher("ack/perception"), served.bus.publisher("observation")
+    reference = Predictor(PredictorConfig(mode="physics"))
+    flight = fly(launch("amateur", 1, 3)[0], sample_dt_s=0.005)
+    rng = np.random.default_rng(0)
+    try:
+        answered = []
+        for seq, (t, p) in enumerate(zip(flight.times[:30], flight.pos[:30], strict=True), start=1):
+            obs = BallObservation(
+                t=float(t), seq=seq, xyz=p + rng.normal(0, 0.002, 3), cov=np.eye(3) * 4e-6, cameras=("l", "r")
+            )
+            lost = loss.lost(observations.key, 0, seq)  # what the perception node's bus would have drawn
+            acks.put(Ack(t=float(t), seq=seq, trial=0, node="perception", has_data=True))
+            if not lost:
+                time.sleep(0.08)
+                observations.put(obs)
+            ack = served.acks.get(timeout=5.0)
+            assert ack is not None and ack.seq == seq
+            expected = not lost and reference.update(obs.t, obs.seq, obs.xyz, obs.cov) is not None
+            answered.append((lost, ack.has_data, expected))
+        assert any(lost for lost, _, _ in answered) and not all(lost for lost, _, _ in answered)
+        assert sum(has for _, has, _ in answered) > 10
+        assert [has for _, has, _ in answered] == [exp for _, _, exp in answered]
+        assert served.node.errors == 0 and served.failure is None
     finally:
         served.close()

@@ -210,6 +210,7 @@ class Queue(Generic[T]):
     def __init__(self, bus: Bus, name: str, cls: type[T]) -> None:
         self.key = bus.key(name)
         self.cls = cls
+        self.lossy = name in LOSSY  # its publishers' `LossModel` may lose messages (`Bus.lost` says which)
         self.counts = bus.counts_for(self.key, subscriber=True)
         self._q: queue.Queue[T] = queue.Queue()
         self.arrivals: queue.Queue[float] | None = None

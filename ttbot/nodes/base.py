@@ -18,9 +18,6 @@ from ttbot.transport import Bus, Latest, Queue
 
 T = TypeVar("T")
 
-# under message loss, how long a node waits for an input its frame's hand-over announced [s]
-LOSS_GRACE_S = 0.02
-
 log = logging.getLogger("ttbot.nodes")
 
 
@@ -86,19 +83,16 @@ class LockstepNode:
 
     def take(self, q: Queue[T], is_for: Callable[[T], bool], what: str) -> T | None:
         """The message of `q` for the frame being handled (`is_for(msg)`), skipping those of earlier
-        frames whose hand-over was lost; without message loss it must come (`wait`). Under the `loss`
-        fault it may have been lost: None when none has come within `LOSS_GRACE_S` (its frame's data is
-        published before that frame's hand-over, so it is normally queued already)."""
-        if self.bus.loss is None:
-            msg: T = self.wait(q, what)
-            if not is_for(msg):
+        frames whose hand-over was lost. Under the `loss` fault its publisher's bus may have lost it:
+        the draws are the same on every bus (`LossModel`), so this node knows, without waiting, whether
+        it was lost (None) or will come (waited for like any lockstep input, however late it is). No
+        wall-clock grace decides it, so a loaded machine plays the same trials as a quiet one."""
+        if q.lossy and self.bus.lost(q.key):  # the bus's frame: this one's (`handle`)
+            return None  # counted where it was lost, by the publisher's bus (`lost_by_fault`)
+        while not is_for(msg := self.wait(q, what)):
+            if self.bus.loss is None:
                 self._out_of_step(msg, what)
-            return msg
-        end = time.monotonic() + LOSS_GRACE_S
-        while (got := q.get(timeout=max(0.0, end - time.monotonic()))) is not None:
-            if is_for(got):
-                return got
-        return None  # counted where it was lost, by the publisher's bus (`lost_by_fault`)
+        return msg
 
     def _out_of_step(self, msg: Any, what: str) -> NoReturn:
         raise TransportError(f"{self.name}: {type(msg).__name__} of t = {msg.t:.4f} s arrived for {what}")
