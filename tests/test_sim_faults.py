@@ -13,6 +13,7 @@ from sim.launcher import launch
 from sim.trial import TrialConfig, TrialWorld
 from ttbot.errors import ConfigError
 from ttbot.loss import LossModel
+from ttbot.transport import Bus, open_session
 from ttbot.trials import TrialsConfig, run_trials
 
 SPEC = robots.load("kr6")
@@ -119,6 +120,24 @@ def test_message_loss_is_drawn_alike_everywhere_at_its_rate():
     assert lost != [other.lost(*k) for k in keys]
     assert 0.08 < np.mean(lost) < 0.12  # 5000 draws: the binomial's sd is 0.004
     assert not any(LossModel(0.0, 3).lost(*k) for k in keys[:100])
+
+
+def test_a_bus_loses_the_same_messages_under_any_key_prefix():
+    """The loss is drawn on the key below the bus's prefix: a trial played as `ttbot trials` plays it
+    (prefix `tt`) and as a campaign's chunk (`tt/<cell>/<chunk>`) loses the same messages, so a campaign
+    cell gives the trials' outcomes whatever its chunks and workers."""
+    session = open_session()
+    try:
+        loss = LossModel(0.1, 3)
+        plain, chunk = Bus(session, "tt", loss=loss), Bus(session, "tt/c3/1", loss=loss)
+        frames = [(trial, seq) for trial in range(3) for seq in range(300)]
+        for name in ("frames", "observation", "command"):
+            drawn = [plain.lost(plain.key(name), f) for f in frames]
+            assert drawn == [chunk.lost(chunk.key(name), f) for f in frames], name
+            assert 0.05 < np.mean(drawn) < 0.15, name
+        assert not Bus(session, "tt").lost("tt/camera/frames", (0, 1))  # no loss model: nothing lost
+    finally:
+        session.close()
 
 
 def test_trials_with_message_loss_end_every_trial_the_same_way_twice():

@@ -227,6 +227,7 @@ def test_under_message_loss_a_lockstep_node_waits_for_a_late_input_and_skips_a_l
     loss = LossModel(0.3, seed=5)
     served = Served("predictor", "lossy/predictor", free=False, loss=loss)
     acks, observations = served.bus.publisher("ack/perception"), served.bus.publisher("observation")
+    drawer = Bus(served.session, served.bus.prefix, loss=loss)
     reference = Predictor(PredictorConfig(mode="physics"))
     flight = fly(launch("amateur", 1, 3)[0], sample_dt_s=0.005)
     rng = np.random.default_rng(0)
@@ -236,7 +237,7 @@ def test_under_message_loss_a_lockstep_node_waits_for_a_late_input_and_skips_a_l
             obs = BallObservation(
                 t=float(t), seq=seq, xyz=p + rng.normal(0, 0.002, 3), cov=np.eye(3) * 4e-6, cameras=("l", "r")
             )
-            lost = loss.lost(observations.key, 0, seq)  # what the perception node's bus would have drawn
+            lost = drawer.lost(observations.key, (0, seq))  # what the perception node's bus would draw
             acks.put(Ack(t=float(t), seq=seq, trial=0, node="perception", has_data=True))
             if not lost:
                 time.sleep(0.08)

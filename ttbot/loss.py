@@ -15,13 +15,15 @@ heartbeats and the simulator's monitors are the simulation's own scaffolding (or
 @dataclass(frozen=True)
 class LossModel:
     """Messages lost on purpose: each message of a `LOSSY` key with probability `p` [-], drawn from
-    `seed`, its key, its trial and its frame (a hash, the same in every process)."""
+    `seed`, its key (below the prefix), its trial and its frame (a hash, the same in every process and
+    under every prefix)."""
 
     p: float
     seed: int = 0
 
     def lost(self, key: str, trial: int, seq: int) -> bool:
-        """Whether the message of frame `seq` of trial `trial` on `key` (a full key expression) is lost."""
+        """Whether the message of frame `seq` of trial `trial` on `key` (a key below the bus's prefix,
+        `camera/frames` say: `Bus.lost`) is lost."""
         if self.p <= 0.0:
             return False
         digest = hashlib.blake2b(f"{self.seed}/{trial}/{seq}/{key}".encode(), digest_size=8).digest()

@@ -305,9 +305,12 @@ class Bus:
 
     def lost(self, key: str, frame: tuple[int, int] | None = None) -> bool:
         """Whether this bus's `LossModel` loses the message on `key` (a full key) of `frame` (trial, seq;
-        default: the frame being handled)."""
+        default: the frame being handled). The draw takes the key without this bus's prefix, so that a
+        trial loses the same messages under any prefix (a campaign's chunks each have their own)."""
+        if self.loss is None:
+            return False
         trial, seq = self.frame if frame is None else frame
-        return self.loss is not None and self.loss.lost(key, trial, seq)
+        return self.loss.lost(key.removeprefix(f"{self.prefix}/"), trial, seq)
 
     def counts_for(self, key: str, subscriber: bool, keep_latest: bool = False) -> Counts:
         """The counts of a new publisher (shared per key) or of a new subscriber (its own); a keep-latest
