@@ -22,11 +22,11 @@ from robots.trajectory import JointState, JointTrajectory
 from sim.flight import fly
 from sim.launcher import launch
 from tests.predictions import physics_prediction
+from ttbot.loss import LossModel
 from ttbot.messages import Ack, FrameSet, Heartbeat
 from ttbot.nodes.config import NodeConfig
 from ttbot.nodes.group import make_node
 from ttbot.nodes.liveness import Liveness, NodeFailure
-from ttbot.loss import LossModel
 from ttbot.transport import Bus, free_loopback_port, open_session
 
 
