@@ -221,7 +221,7 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     left = 10 * ((min(lows) - 5) // 10) if lows and min(lows) > 10 else -1  # room for every interval
     rates.set_xlim(left, 101)
     rates.grid(axis="x", alpha=0.3)
-    rates.legend(loc="lower left", fontsize=8)
+    rates.legend(loc="best", fontsize=8)
     rates.set_title("Hit and return rates")
     left = np.zeros(len(cells))
     for outcome, colour in OUTCOME_COLOURS.items():
