@@ -51,6 +51,10 @@ class TrackerConfig:
         ball_radius_m: the ball's radius [m].
         gate_m: largest distance of an accepted point from the predicted position [m].
         track_timeout_s: the track is dropped (full-frame search) after this long without a point [s].
+        min_speed_mps: a track slower than this between its first two points is not a ball in flight
+            (a still or drifting orange object that happens to match in stereo) [m/s]: it is dropped, and
+            points within `gate_m` of where it was are refused until `reset`, so that it cannot gate
+            out the ball.
     """
 
     detector: DetectorConfig = field(default_factory=DetectorConfig)
@@ -61,6 +65,7 @@ class TrackerConfig:
     ball_radius_m: float = 0.020
     gate_m: float = 0.4
     track_timeout_s: float = 0.03
+    min_speed_mps: float = 1.0
 
     def __post_init__(self) -> None:
         check_positive(
@@ -71,6 +76,7 @@ class TrackerConfig:
             "ball_radius_m",
             "gate_m",
             "track_timeout_s",
+            "min_speed_mps",
         )
         check(self.fusion in FUSION_RULES, self, "fusion", f"one of {FUSION_RULES}", self.fusion)
 
@@ -97,10 +103,12 @@ class Tracker:
         self.detectors = {c.name: BallDetector(self.config.detector, c.name) for c in rig.cameras}
         self.last: FrameResult = FrameResult({}, {})
         self._track: list[tuple[float, FloatArray]] = []
+        self._still: list[FloatArray] = []  # where tracks that did not move were [m] (`min_speed_mps`)
 
     def reset(self) -> None:
-        """Forget the track (the next frame is searched in full)."""
+        """Forget the track and the still points (the next frame is searched in full)."""
         self._track.clear()
+        self._still.clear()
 
     def predicted_position(self, t: float) -> FloatArray | None:
         """The ball's predicted position [m] at time t [s] from the track, or None without a recent track."""
@@ -181,8 +189,19 @@ class Tracker:
         if not pair_points:
             return None
         xyz, cov = fuse(list(pair_points.values()), cfg.fusion)
+        if pred is None:  # no recent track: this point starts a new one
+            self._track.clear()
+        if len(self._track) == 1 and self._still_since(self._track[0], (t, xyz)):
+            self._still.append(xyz)
+            self._track.clear()
+            return None
         self._track = [*self._track[-1:], (t, xyz)]
         return BallObservation(t=float(t), seq=int(seq), xyz=xyz, cov=cov, cameras=tuple(sorted(pixels)))
+
+    def _still_since(self, first: tuple[float, FloatArray], now: tuple[float, FloatArray]) -> bool:
+        """Whether a new track's first two points, (t [s], xyz [m]) each, moved slower than a ball."""
+        dt = now[0] - first[0]
+        return dt > 0 and float(np.linalg.norm(now[1] - first[1])) < self.config.min_speed_mps * dt
 
     def _match(
         self, a: str, b: str, ca: list[Detection], cb: list[Detection], pred: FloatArray | None
@@ -207,6 +226,8 @@ class Tracker:
                 rel = abs(d.radius_px - expected) / expected
                 ok &= rel <= cfg.radius_tolerance
                 cost += rel / cfg.radius_tolerance
+            if any(float(np.linalg.norm(tri.xyz - p)) <= cfg.gate_m for p in self._still):
+                continue  # where a track stood still: not the ball
             if pred is not None:
                 dist = float(np.linalg.norm(tri.xyz - pred))
                 ok &= dist <= cfg.gate_m

@@ -87,3 +87,22 @@ def test_unknown_cameras_and_bad_config_are_errors():
         Tracker(RIG).process_pixels(0.0, 0, {"middle": (1.0, 2.0)})
     with pytest.raises(ConfigError, match="fusion"):
         TrackerConfig(fusion="mean")
+
+
+def test_a_still_object_that_matches_in_stereo_does_not_gate_out_the_ball():
+    """An orange object seen alike by both cameras (a point 1.7 m over the table, still) makes a track
+    that does not move like a ball: it is dropped after its second point, and its place refused, so
+    that the ball, 2 m away, is tracked from the next frame on instead of being gated out by it."""
+    tracker = Tracker(RIG)
+    still = np.array([-0.55, 0.0, 1.69])
+    dt = 0.005
+    assert tracker.process_pixels(0.0, 1, _pixels(RIG, still)) is not None  # not known yet: a new track
+    assert tracker.process_pixels(dt, 2, _pixels(RIG, still)) is None  # it did not move: not the ball
+    for k in range(3, 8):
+        ball = np.array([1.4 - 6.0 * k * dt, 0.05, 0.27])  # 6 m/s towards the robot
+        obs = tracker.process_pixels(k * dt, k, _pixels(RIG, ball))
+        assert obs is not None and np.linalg.norm(obs.xyz - ball) < 1e-6, k
+    tracker.process_pixels(8 * dt, 8, {})
+    assert tracker.process_pixels(0.2, 9, _pixels(RIG, still)) is None  # its place stays refused
+    tracker.reset()
+    assert tracker.process_pixels(0.3, 10, _pixels(RIG, still)) is not None  # until the next ball
