@@ -9,8 +9,10 @@ Per trigger (time t [s], sequence number seq):
 3. For each stereo pair whose two cameras both have candidates, triangulate
    every combination and keep the one that best agrees with the epipolar
    geometry (reprojection error), the ball's size (the apparent radius the
-   triangulated depth implies) and the predicted position. A pair with a
-   camera missing gives no point: one view alone is not a 3D result.
+   triangulated depth implies, and a length no longer than the fastest ball's
+   smear over the exposure: longer is an orange object, or the ball merged
+   with one) and the predicted position. A pair with a camera missing gives
+   no point: one view alone is not a 3D result.
 4. Fuse the pairs' points (`perception.fusion`, inverse covariance by
    default) into a `BallObservation`.
 """
@@ -55,17 +57,23 @@ class TrackerConfig:
             (a still or drifting orange object that happens to match in stereo) [m/s]: it is dropped, and
             points within `gate_m` of where it was are refused until `reset`, so that it cannot gate
             out the ball.
+        max_ball_speed_mps: the fastest ball expected [m/s]. A blob whose major semi-axis is longer
+            than the expected radius plus half the smear at this speed over the rig's `exposure_s`,
+            with `radius_tolerance` on top, is not the ball alone: an orange object, or the ball
+            merged with one in that image. The match is refused (no point from that pair) rather
+            than placed at the merged blob's centre, centimetres off.
     """
 
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     sigma_px: float = 0.3
     fusion: str = "covariance"
     max_reprojection_px: float = 3.0
-    radius_tolerance: float = 0.6
+    radius_tolerance: float = 0.4
     ball_radius_m: float = 0.020
     gate_m: float = 0.4
     track_timeout_s: float = 0.03
     min_speed_mps: float = 1.0
+    max_ball_speed_mps: float = 30.0
 
     def __post_init__(self) -> None:
         check_positive(
@@ -77,6 +85,7 @@ class TrackerConfig:
             "gate_m",
             "track_timeout_s",
             "min_speed_mps",
+            "max_ball_speed_mps",
         )
         check(self.fusion in FUSION_RULES, self, "fusion", f"one of {FUSION_RULES}", self.fusion)
 
@@ -104,6 +113,10 @@ class Tracker:
         self.last: FrameResult = FrameResult({}, {})
         self._track: list[tuple[float, FloatArray]] = []
         self._still: list[FloatArray] = []  # where tracks that did not move were [m] (`min_speed_mps`)
+        # the longest smear's half length per pixel of ball radius: the ball moves its own radius
+        # (expected_px at that depth) per ball_radius_m travelled
+        c = self.config
+        self._half_smear = 0.5 * c.max_ball_speed_mps * rig.exposure_s / c.ball_radius_m
 
     def reset(self) -> None:
         """Forget the track and the still points (the next frame is searched in full)."""
@@ -224,7 +237,8 @@ class Tracker:
                     continue
                 expected = float(cam.ball_radius_px(tri.xyz, cfg.ball_radius_m)[0])
                 rel = abs(d.radius_px - expected) / expected
-                ok &= rel <= cfg.radius_tolerance
+                longest = expected * (1.0 + self._half_smear) * (1.0 + cfg.radius_tolerance)
+                ok &= rel <= cfg.radius_tolerance and d.radius_px * d.elongation <= longest
                 cost += rel / cfg.radius_tolerance
             if any(float(np.linalg.norm(tri.xyz - p)) <= cfg.gate_m for p in self._still):
                 continue  # where a track stood still: not the ball
@@ -234,8 +248,9 @@ class Tracker:
                 cost += dist / cfg.gate_m
             if not ok:
                 log.debug(
-                    "%s/%s: match at %s rejected: radius or distance to the track", a, b, tri.xyz.round(3)
-                )
+                    "%s/%s: match at %s rejected: radius, length or distance to the track",
+                    a, b, tri.xyz.round(3),
+                )  # fmt: skip
             elif best is None or cost < best[0]:
                 best = (cost, PairPoint(tri.xyz, tri.cov, tri.depth_m), da, db)
         return None if best is None else best[1:]

@@ -7,6 +7,7 @@ from perception.placement import three_pairs_rig
 from perception.rig import load_rig
 from perception.tracker import Tracker, TrackerConfig
 from sim.cameras import SyntheticCameras
+from sim.drawn import Distractor
 from ttbot.errors import ConfigError, InputError
 
 RIG = load_rig()
@@ -106,3 +107,29 @@ def test_a_still_object_that_matches_in_stereo_does_not_gate_out_the_ball():
     assert tracker.process_pixels(0.2, 9, _pixels(RIG, still)) is None  # its place stays refused
     tracker.reset()
     assert tracker.process_pixels(0.3, 10, _pixels(RIG, still)) is not None  # until the next ball
+
+
+def test_the_ball_merged_with_an_orange_object_in_one_view_is_not_placed_off_the_ball():
+    """An orange object drawn against the ball in the left image makes one blob of the two, far longer
+    than the ball's smear could be over the exposure: that frame gives no point (rather than one
+    centimetres off at the blob's centre), and the next frame, the object gone, the ball again."""
+    sc = SyntheticCameras(RIG, "drawn", seed=2)
+    tracker = Tracker(RIG)
+    for name, bg in sc.backgrounds().items():
+        tracker.detectors[name].set_background(bg)
+    p0, v = np.array([-0.1, 0.3, 0.35]), np.array([-5.0, -1.5, -0.5])
+    left = RIG.camera("left")
+    for k in range(12):
+        t = k / RIG.trigger_hz
+        X = p0 + v * t
+        frames = sc.frames(t, X, v)
+        if k == 10:
+            u, w = left.project(X)[0]
+            Distractor(centre=(u + 20.0, w), velocity=(0.0, 0.0), axes=(22.0, 9.0), angle_deg=0.0).draw(
+                frames["left"], 0.0
+            )
+        obs = tracker.process(t, k, frames)
+        if k == 10:
+            assert obs is None, np.linalg.norm(obs.xyz - X)
+        else:
+            assert obs is not None and np.linalg.norm(obs.xyz - X) < 0.004, k
