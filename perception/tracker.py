@@ -11,8 +11,10 @@ Per trigger (time t [s], sequence number seq):
    geometry (reprojection error), the ball's size (the apparent radius the
    triangulated depth implies, and a length no longer than the fastest ball's
    smear over the exposure: longer is an orange object, or the ball merged
-   with one) and the predicted position. A pair with a camera missing gives
-   no point: one view alone is not a 3D result.
+   with one; a blob cut by the image border, whose size says little, costs
+   as much as the largest size error accepted) and the predicted position.
+   A pair with a camera missing gives no point: one view alone is not a 3D
+   result.
 4. Fuse the pairs' points (`perception.fusion`, inverse covariance by
    default) into a `BallObservation`.
 """
@@ -233,7 +235,10 @@ class Tracker:
             cost = tri.reprojection_px / cfg.max_reprojection_px
             ok = True
             for cam, d in ((cam_a, da), (cam_b, db)):
-                if math.isnan(d.radius_px) or d.partial:
+                if math.isnan(d.radius_px):
+                    continue
+                if d.partial:  # cut by the border, its size says little: it costs as the worst size taken
+                    cost += 1.0
                     continue
                 expected = float(cam.ball_radius_px(tri.xyz, cfg.ball_radius_m)[0])
                 rel = abs(d.radius_px - expected) / expected
