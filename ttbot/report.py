@@ -15,10 +15,9 @@ from prediction.table import HALF_LENGTH_M, HALF_WIDTH_M
 from sim.faults import Faults
 from sim.referee import EventKind, Outcome
 from ttbot.nodes.sim_node import TrialRecord
-from ttbot.trial_stats import ON_TARGET_M
+from ttbot.trial_stats import ON_TARGET_M, SPEED_BANDS_MPS, SPIN_BANDS_RADPS, band_label
 from ttbot.trials import TrialsResult
 
-SPEED_BANDS = ((0.0, 5.0), (5.0, 7.0), (7.0, 10.0), (10.0, 99.0))  # [m/s]
 OUTCOME_COLOURS = {  # each outcome's colour in every plot (these reports, `ttbot campaign`'s)
     Outcome.RETURNED: "#2ca02c",
     Outcome.HIT_NET: "#ff7f0e",
@@ -38,6 +37,12 @@ def _rate(s: dict[str, Any], key: str, what: str = "") -> str:
     """A rate of `sim.stats.rates` with its interval: "96.0 %<what>  (95 % CI 90.2-98.4 %)"."""
     lo, hi = s[key + "_ci95"]
     return f"{_fmt(s[key], True)}{what}  (95 % CI {100 * lo:.1f}-{100 * hi:.1f} %)"
+
+
+def _of(band: dict[str, Any]) -> str:
+    """A band's "returned/counted" ("-" when none counted)."""
+    n = band["counted"]
+    return f"{band['outcomes'][Outcome.RETURNED.value]}/{n}" if n else "-"
 
 
 def print_table(s: dict[str, Any]) -> None:
@@ -63,6 +68,11 @@ def print_table(s: dict[str, Any]) -> None:
             (label, f"{k['counted']} counted of {k['n']}, {_rate(k, 'return_rate', ' returned')}")
             for kind, label in (("serves", "serves"), ("rally", "rally balls"))
             if (k := s.get(kind)) and k["n"]
+        ],
+        *[
+            (f"returned by {what}", "  ".join(f"{b['band']}: {_of(b)}" for b in s["bands"][key]))
+            for key, what in (("speed_mps", "speed [m/s]"), ("spin_radps", "spin [rad/s]"))
+            if "bands" in s
         ],
         ("messages lost", str(s["messages"]["lost"])),
         ("trials per second", _fmt(s["trials_per_s"])),
@@ -239,20 +249,27 @@ def _landing_plot(recs: list[TrialRecord], path: Path) -> None:
 
 
 def _outcomes_plot(recs: list[TrialRecord], path: Path) -> None:
-    """The share of each outcome by spin type and by speed band (`SPEED_BANDS`)."""
+    """The share of each outcome by spin type (unless every ball came from a file), by speed band and by
+    spin band (`ttbot.trial_stats`)."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     groups = {
         "spin type": [
             (k, [r for r in recs if r.ball.spin_type == k])
             for k in ("topspin", "backspin", "sidespin", "none", "file")
         ],
         "speed band [m/s]": [
-            (f"{lo:g}-{hi:g}" if hi < 99 else f">{lo:g}", [r for r in recs if lo <= r.ball.speed < hi])
-            for lo, hi in SPEED_BANDS
+            (band_label(lo, hi), [r for r in recs if lo <= r.ball.speed < hi]) for lo, hi in SPEED_BANDS_MPS
+        ],
+        "spin band [rad/s]": [
+            (band_label(lo, hi), [r for r in recs if lo <= r.ball.spin_rate < hi])
+            for lo, hi in SPIN_BANDS_RADPS
         ],
     }
+    if all(r.ball.spin_type == "file" for r in recs):  # balls from a file have no spin type
+        del groups["spin type"]
+    fig, axes = plt.subplots(1, len(groups), figsize=(5 * len(groups), 4), squeeze=False)
+    axes = axes[0]
     for ax, (title, rows) in zip(axes, groups.items(), strict=True):
         rows = [(k, rs) for k, rs in rows if rs]
         bottom = np.zeros(len(rows))
@@ -265,7 +282,7 @@ def _outcomes_plot(recs: list[TrialRecord], path: Path) -> None:
         ax.set_ylim(0, 1.1)
         ax.set_title(f"Outcome by {title}")
         ax.set_ylabel("share of trials")
-    axes[1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    axes[-1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -4,6 +4,7 @@ cost of real time and the faults injected."""
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import asdict
 from typing import TYPE_CHECKING, Any
@@ -16,6 +17,39 @@ if TYPE_CHECKING:
     from ttbot.trials import TrialsConfig
 
 ON_TARGET_M = 0.2  # a return lands "on target" within this distance of the target [m]
+# the incoming ball's bands, lower bound inclusive, upper exclusive: its speed [m/s] and spin rate [rad/s]
+# at release (for a ball file, the state after the opponent's racket)
+SPEED_BANDS_MPS = ((0.0, 5.0), (5.0, 7.0), (7.0, 10.0), (10.0, math.inf))
+SPIN_BANDS_RADPS = ((0.0, 100.0), (100.0, 250.0), (250.0, 400.0), (400.0, math.inf))
+
+
+def band_label(lo: float, hi: float) -> str:
+    """ "5-7", or ">10" for a band without an upper bound."""
+    return f">{lo:g}" if math.isinf(hi) else f"{lo:g}-{hi:g}"
+
+
+def bands(records: list[TrialRecord]) -> dict[str, list[dict[str, Any]]]:
+    """The outcomes by the incoming ball's speed band and spin band (`SPEED_BANDS_MPS`,
+    `SPIN_BANDS_RADPS`): per band its bounds, `sim.stats.rates` and the count of each outcome."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for key, edges, value in (
+        ("speed_mps", SPEED_BANDS_MPS, lambda r: r.ball.speed),
+        ("spin_radps", SPIN_BANDS_RADPS, lambda r: r.ball.spin_rate),
+    ):
+        out[key] = []
+        for lo, hi in edges:
+            outcomes = [r.outcome for r in records if lo <= value(r) < hi]
+            counts = Counter(outcomes)
+            out[key].append(
+                {
+                    "band": band_label(lo, hi),
+                    "low": lo,
+                    "high": None if math.isinf(hi) else hi,
+                    **stats.rates(outcomes),
+                    "outcomes": {o.value: counts.get(o, 0) for o in Outcome},
+                }
+            )
+    return out
 
 
 def summarize(
@@ -41,6 +75,7 @@ def summarize(
             kind: stats.rates([r.outcome for r in records if r.serve == (kind == "serves")])
             for kind in ("serves", "rally")
         },
+        "bands": bands(records),
         "prediction_error_at_hit_mm_median": stats.percentile(pred_err, 50),
         "plan_ms_p50": stats.percentile(plan_ms, 50),
         "plan_ms_p99": stats.percentile(plan_ms, 99),
