@@ -35,13 +35,16 @@ class WatchdogConfig:
     """When commands or state count as stale.
 
     Attributes:
-        command_timeout_s: longest time without a new command while the arm moves [s].
+        command_timeout_s: longest time without a new command while the arm moves [s]. Longer than
+            the planner's longest stroke (approach, follow-through and return to rest: up to 1.27 s
+            after its command, `bench plan` amateur seed 0), so that a stroke that ends at rest is not
+            cut by its own silence; a client streaming short segments is caught by the first rule.
         state_timeout_s: longest age of the measured state [s].
         moving_speed: a joint faster than this counts as moving [rad/s].
         sample_dt_s: sampling of the braking trajectory [s].
     """
 
-    command_timeout_s: float = 1.0
+    command_timeout_s: float = 2.0
     state_timeout_s: float = 0.05
     moving_speed: float = 1e-3
     sample_dt_s: float = 0.002

@@ -5,6 +5,7 @@ import pytest
 
 import robots
 from robots.swing import typical_swing
+from robots.trajectory import JointTrajectory
 from robots.watchdog import Watchdog, WatchdogConfig, braking_trajectory
 from ttbot.errors import ConfigError, RobotError
 
@@ -65,3 +66,21 @@ def test_config_validates_itself():
     """A non-positive timeout raises ConfigError naming the field."""
     with pytest.raises(ConfigError, match="command_timeout_s"):
         WatchdogConfig(command_timeout_s=0.0)
+
+
+def test_a_long_stroke_that_ends_at_rest_is_not_cut_by_its_own_silence():
+    """A 1.5 s motion (longer than the 1 s the timeout once was, as the planner's longest strokes are)
+    that ends at rest, sent once: under the default rules it is never stale, to its end and after."""
+    wd = Watchdog()
+    times = np.linspace(0.0, 1.5, 301)
+    s = times / 1.5
+    shape, rate = 3 * s**2 - 2 * s**3, (6 * s - 6 * s**2) / 1.5  # rest to rest
+    step = np.full(SPEC.nq, 0.5)
+    traj = JointTrajectory(
+        t0=0.0, names=SPEC.joint_names, times=times, q=SPEC.q_ready + shape[:, None] * step,
+        dq=rate[:, None] * step, ddq=np.zeros((times.size, SPEC.nq)),
+    )  # fmt: skip
+    wd.command(0.0)
+    for t in np.arange(0.0, 1.6, 0.01):
+        wd.state(t)
+        assert wd.stale(t, traj, traj.sample(t)[1]) is None, t

@@ -35,7 +35,7 @@ duration, so the checker keeps up with the planner's strokes (about 1 s long,
 200 samples).
 
 Stale commands: a trajectory that runs out while the arm moves, or no
-command for `command_timeout_s` (1 s) while it moves, makes the bridge brake
+command for `command_timeout_s` (2 s) while it moves, makes the bridge brake
 to rest with Ruckig within the arm's limits and say why in its heartbeat;
 so does a state older than `state_timeout_s` on hardware. The MuJoCo arm is
 stepped at 1 kHz, paced to wall-clock time; on hardware the 1 kHz loop is
