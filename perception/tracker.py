@@ -51,7 +51,9 @@ class TrackerConfig:
         sigma_px: pixel noise of a detected centre, propagated into the covariance [px].
         fusion: "covariance" (inverse-covariance weights) or "depth" (the paper's 1/Z weights).
         max_reprojection_px: largest RMS reprojection error of an accepted stereo match [px].
-        radius_tolerance: accepted relative difference between the measured and the expected radius.
+        radius_tolerance: accepted relative difference between the measured and the expected radius
+            (correct detections measure +5 to +23 % in `drawn` images, -7 to +4 % in `rendered` ones;
+            widen it for a segmentation that thins or swells the ball more).
         ball_radius_m: the ball's radius [m].
         gate_m: largest distance of an accepted point from the predicted position [m].
         track_timeout_s: the track is dropped (full-frame search) after this long without a point [s].
