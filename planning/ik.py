@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 
 from planning.keep_out import table_keep_out
 from robots.kinematics import ArmKinematics
-from robots.safety import KeepOutBox, lowest_heights
+from robots.safety import BoxTops, KeepOutBox
 from robots.spec import RobotSpec
 from ttbot.config import check, check_positive, check_range
 
@@ -224,7 +224,8 @@ class RacketIK:
         # among poses reaching the task, the least weighted motion is the quickest to swing to
         w = np.median(spec.dq_max) / spec.dq_max
         self._time_weight = np.diag(w * w)
-        self._radii = sp.radii[sp.on_frames_and_blade]
+        # `robots.safety.lowest_heights` of the points, their radii fixed
+        self._lowest = BoxTops(self.keep_out, sp.radii[sp.on_frames_and_blade])
         self._a = np.vstack([self._eye, np.zeros((k, n))])  # constraint matrix [I; J_z], rows reused
         self._eye5e9, self._inf_k = 1e-9 * np.eye(5), np.full(k, np.inf)
 
@@ -246,7 +247,7 @@ class RacketIK:
         off = self._rim[:, :1] * rot[:, 0] + self._rim[:, 1:] * rot[:, 1]
         pts[nl:] = p + off
         jz[nl:] = jac[2] + off[:, 1:2] * jac[3] - off[:, 0:1] * jac[4]  # z of v + w x off
-        low = lowest_heights(self.keep_out, pts, self._radii) + self.config.clearance_m
+        low = self._lowest(pts) + self.config.clearance_m
         for i, fid in enumerate(self._links):
             if (
                 pts[i, 2] - low[i] < FAR_ABOVE_M

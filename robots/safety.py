@@ -133,13 +133,28 @@ def lowest_heights(boxes: Sequence[KeepOutBox], points: FloatArray, radii: Float
     """The lowest height [m] each sphere (centres `points` (K, 3) [m], `radii` (K,) [m]) may take to
     stay above every box under it: the highest top of the boxes whose footprint, grown by the
     sphere's radius, holds the centre (strictly), plus the radius; -inf where there is none."""
-    lo = np.array([b.lo for b in boxes]).reshape(-1, 3)
-    hi = np.array([b.hi for b in boxes]).reshape(-1, 3)
-    r = radii[:, None]
-    x, y = points[:, 0:1], points[:, 1:2]
-    under = (x > lo[:, 0] - r) & (x < hi[:, 0] + r) & (y > lo[:, 1] - r) & (y < hi[:, 1] + r)
-    top: FloatArray = np.max(np.where(under, hi[:, 2], -np.inf), axis=1, initial=-np.inf)
-    return top + radii
+    return BoxTops(boxes, radii)(points)
+
+
+class BoxTops:
+    """`lowest_heights` for fixed boxes and sphere radii (K,) [m], the grown footprints computed once:
+    `BoxTops(boxes, radii)(points)` is `lowest_heights(boxes, points, radii)`, for a caller that asks
+    it at every step (the IK)."""
+
+    def __init__(self, boxes: Sequence[KeepOutBox], radii: FloatArray) -> None:
+        lo = np.array([b.lo for b in boxes]).reshape(-1, 3)
+        hi = np.array([b.hi for b in boxes]).reshape(-1, 3)
+        r = np.asarray(radii, dtype=np.float64)[:, None]
+        self._x_lo, self._x_hi = lo[:, 0] - r, hi[:, 0] + r  # (K, boxes)
+        self._y_lo, self._y_hi = lo[:, 1] - r, hi[:, 1] + r
+        self._tops, self._radii = hi[:, 2], r[:, 0]
+
+    def __call__(self, points: FloatArray) -> FloatArray:
+        """The lowest heights [m] of the spheres centred at `points` (K, 3) [m]."""
+        x, y = points[:, 0:1], points[:, 1:2]
+        under = (x > self._x_lo) & (x < self._x_hi) & (y > self._y_lo) & (y < self._y_hi)
+        top: FloatArray = np.max(np.where(under, self._tops, -np.inf), axis=1, initial=-np.inf)
+        return top + self._radii
 
 
 @dataclass(frozen=True)

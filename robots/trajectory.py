@@ -193,12 +193,14 @@ class JointTrajectory:
             at_q, at_v = (np.clip(np.nan_to_num(u, nan=0.0), 0.0, 1.0) for u in (at_q, at_v))
             qs = ((a * at_q + b) * at_q + c) * at_q + q0  # (4, S, n)
             vs = np.abs(((3 * a * at_v + 2 * b) * at_v + c) / h)  # (3, S, n)
-        lo, hi, fast = (idx[None] for idx in (np.argmin(qs, 0), np.argmax(qs, 0), np.argmax(vs, 0)))
+        # each segment's and joint's extreme candidate, picked by index (seg, joint: the grid of both)
+        seg, joint = np.ogrid[: qs.shape[1], : qs.shape[2]]
+        lo, hi, fast = np.argmin(qs, 0), np.argmax(qs, 0), np.argmax(vs, 0)
         return PathExtremes(
-            q_low=_frozen(np.take_along_axis(qs, lo, 0)[0]),
-            t_low=_frozen(start + h * np.take_along_axis(at_q, lo, 0)[0]),
-            q_high=_frozen(np.take_along_axis(qs, hi, 0)[0]),
-            t_high=_frozen(start + h * np.take_along_axis(at_q, hi, 0)[0]),
-            speed=_frozen(np.take_along_axis(vs, fast, 0)[0]),
-            t_speed=_frozen(start + h * np.take_along_axis(at_v, fast, 0)[0]),
+            q_low=_frozen(qs[lo, seg, joint]),
+            t_low=_frozen(start + h * at_q[lo, seg, joint]),
+            q_high=_frozen(qs[hi, seg, joint]),
+            t_high=_frozen(start + h * at_q[hi, seg, joint]),
+            speed=_frozen(vs[fast, seg, joint]),
+            t_speed=_frozen(start + h * at_v[fast, seg, joint]),
         )
