@@ -234,6 +234,8 @@ class Tracker:
             if tri.reprojection_px > cfg.max_reprojection_px:
                 log.debug("%s/%s: match rejected: reprojection %.1f px", a, b, tri.reprojection_px)
                 continue
+            if any(float(np.linalg.norm(tri.xyz - p)) <= cfg.gate_m for p in self._still):
+                continue  # where a track stood still: not the ball
             cost = tri.reprojection_px / cfg.max_reprojection_px
             ok = True
             for cam, d in ((cam_a, da), (cam_b, db)):
@@ -247,8 +249,6 @@ class Tracker:
                 longest = expected * (1.0 + self._half_smear) * (1.0 + cfg.radius_tolerance)
                 ok &= rel <= cfg.radius_tolerance and d.radius_px * d.elongation <= longest
                 cost += rel / cfg.radius_tolerance
-            if any(float(np.linalg.norm(tri.xyz - p)) <= cfg.gate_m for p in self._still):
-                continue  # where a track stood still: not the ball
             if pred is not None:
                 dist = float(np.linalg.norm(tri.xyz - pred))
                 ok &= dist <= cfg.gate_m

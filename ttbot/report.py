@@ -15,7 +15,7 @@ from prediction.table import HALF_LENGTH_M, HALF_WIDTH_M
 from sim.faults import Faults
 from sim.referee import EventKind, Outcome
 from ttbot.nodes.sim_node import TrialRecord
-from ttbot.trial_stats import ON_TARGET_M, SPEED_BANDS_MPS, SPIN_BANDS_RADPS, band_label
+from ttbot.trial_stats import ON_TARGET_M, band_label, by_band
 from ttbot.trials import TrialsResult
 
 OUTCOME_COLOURS = {  # each outcome's colour in every plot (these reports, `ttbot campaign`'s)
@@ -258,13 +258,10 @@ def _outcomes_plot(recs: list[TrialRecord], path: Path) -> None:
             (k, [r for r in recs if r.ball.spin_type == k])
             for k in ("topspin", "backspin", "sidespin", "none", "file")
         ],
-        "speed band [m/s]": [
-            (band_label(lo, hi), [r for r in recs if lo <= r.ball.speed < hi]) for lo, hi in SPEED_BANDS_MPS
-        ],
-        "spin band [rad/s]": [
-            (band_label(lo, hi), [r for r in recs if lo <= r.ball.spin_rate < hi])
-            for lo, hi in SPIN_BANDS_RADPS
-        ],
+        **{
+            title: [(band_label(lo, hi), members) for lo, hi, members in by_band(recs, key)]
+            for key, title in (("speed_mps", "speed band [m/s]"), ("spin_radps", "spin band [rad/s]"))
+        },
     }
     if all(r.ball.spin_type == "file" for r in recs):  # balls from a file have no spin type
         del groups["spin type"]

@@ -28,17 +28,26 @@ def band_label(lo: float, hi: float) -> str:
     return f">{lo:g}" if math.isinf(hi) else f"{lo:g}-{hi:g}"
 
 
+BAND_KEYS = ("speed_mps", "spin_radps")  # what `by_band` splits by: the ball's speed, its spin rate
+
+
+def by_band(records: list[TrialRecord], key: str) -> list[tuple[float, float, list[TrialRecord]]]:
+    """The records in each band of `key` (one of `BAND_KEYS`): (low, high, records) per band."""
+    edges, value = {
+        "speed_mps": (SPEED_BANDS_MPS, lambda r: r.ball.speed),
+        "spin_radps": (SPIN_BANDS_RADPS, lambda r: r.ball.spin_rate),
+    }[key]
+    return [(lo, hi, [r for r in records if lo <= value(r) < hi]) for lo, hi in edges]
+
+
 def bands(records: list[TrialRecord]) -> dict[str, list[dict[str, Any]]]:
     """The outcomes by the incoming ball's speed band and spin band (`SPEED_BANDS_MPS`,
     `SPIN_BANDS_RADPS`): per band its bounds, `sim.stats.rates` and the count of each outcome."""
     out: dict[str, list[dict[str, Any]]] = {}
-    for key, edges, value in (
-        ("speed_mps", SPEED_BANDS_MPS, lambda r: r.ball.speed),
-        ("spin_radps", SPIN_BANDS_RADPS, lambda r: r.ball.spin_rate),
-    ):
+    for key in BAND_KEYS:
         out[key] = []
-        for lo, hi in edges:
-            outcomes = [r.outcome for r in records if lo <= value(r) < hi]
+        for lo, hi, members in by_band(records, key):
+            outcomes = [r.outcome for r in members]
             counts = Counter(outcomes)
             out[key].append(
                 {
