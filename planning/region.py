@@ -18,14 +18,18 @@ puts the racket centre at the cell's centre with the blade normal of a typical r
 `seed_normal`, starting from the sample, else from a neighbour cell's refined seed (cells taken in
 order of travel, so the refinement spreads outward from the ready pose). A refined seed is a few
 centimetres and a few degrees from a real hit pose, so the planner's IK from it converges in a few
-steps; the cells the IK does not reach keep the sample. The sample is kept beside the refined seed
-(`sampled`): a second IK start, for hit poses the refined seed's posture cannot reach. Travel times
-and margins are those of the final seeds, so the planner's reach estimates are those of poses it
-would really swing to.
+steps; the cells the IK does not reach keep the sample. A refinement can end in a far posture (a
+flipped wrist) beside cells whose seeds do not, an isolated peak of travel that would make the
+planner's reach check drop the cell and its IK start far away; `relax_sweeps` sweeps then give such a
+cell the IK's solution from a neighbour's seed wherever that needs clearly less travel (`_relax`; on
+the KR 6's region the cells needing more than 0.3 s go from 3134 to 1779 of 12 516). The sample is
+kept beside the final seed (`sampled`): a second IK start, for hit poses the seed's posture cannot
+reach. Travel times and margins are those of the final seeds, so the planner's reach estimates are
+those of poses it would really swing to.
 
-Building takes about ten seconds for the default 400 000 samples; the result is cached as a `.npz`
-under the user's cache directory ($XDG_CACHE_HOME or ~/.cache, `ttbot/planning/`), keyed by a hash
-of the robot's URDF, limits, base pose and the region's settings.
+Building takes about 25 seconds for the default 400 000 samples (12 without the relaxation); the
+result is cached as a `.npz` under the user's cache directory ($XDG_CACHE_HOME or ~/.cache,
+`ttbot/planning/`), keyed by a hash of the robot's URDF, limits, base pose and the region's settings.
 """
 
 from __future__ import annotations
@@ -61,6 +65,10 @@ class RegionConfig:
         fill_holes: fill the cells the sampling missed inside the reached volume (morphological closing).
         ready_spread_rad: standard deviation of the half of the samples drawn around the ready pose [rad].
         refine_seeds: refine each cell's seed to the cell centre and `seed_normal` (module docstring).
+        relax_sweeps: after the refinement, sweeps in which a cell whose seed needs clearly more travel
+            than a neighbour's takes the IK's solution from that neighbour's seed where it needs less
+            (`_relax`: a refinement can end in a far posture, a flipped wrist, beside cells that do
+            not) [-] (0: none).
         seed_normal: blade normal of the refined seeds, world frame [-] (normalised): toward the
             opponent, 12 degrees up, the mean normal of the planning bench's returns to (0.9, 0) m.
     """
@@ -76,6 +84,7 @@ class RegionConfig:
     fill_holes: bool = True
     ready_spread_rad: float = 0.7
     refine_seeds: bool = True
+    relax_sweeps: int = 2
     seed_normal: tuple[float, float, float] = (0.978, 0.0, 0.208)
 
     def __post_init__(self) -> None:
@@ -86,6 +95,7 @@ class RegionConfig:
         check(self.samples >= 1000, self, "samples", ">= 1000", self.samples)
         check_range(self, "max_normal_angle_rad", 0.05, 3.1416)
         check_range(self, "joint_margin_rad", 0.0, 0.5)
+        check_range(self, "relax_sweeps", 0, 10)
         check(
             all(a < b for a, b in zip(self.lo_m, self.hi_m, strict=True)),
             self,
@@ -217,6 +227,8 @@ def compute_region(spec: RobotSpec, config: RegionConfig | None = None) -> Hitti
     sampled = seeds
     if cfg.refine_seeds:
         seeds = _refine(spec, cfg, lo, occupied, sampled, travel_s)
+        if cfg.relax_sweeps:
+            seeds = _relax(spec, cfg, lo, occupied, seeds)
         travel, margin = _travel_and_margin(spec, seeds)
         travel_s, marg = np.where(occupied, travel, np.inf), np.where(occupied, margin, 0.0)
     return HittingRegion(lo, cell, occupied, seeds, travel_s, marg, sampled)
@@ -263,6 +275,45 @@ def _refine(
                 if sol.reached:
                     out[i, j, k], done[i, j, k] = sol.q, True
                     break
+    return out
+
+
+RELAX_GAIN_S = 0.02  # a neighbour's seed is tried when it needs this much less travel [s]
+
+
+def _relax(
+    spec: RobotSpec, cfg: RegionConfig, lo: FloatArray, occupied: NDArray[np.bool_], seeds: FloatArray
+) -> FloatArray:
+    """The refined `seeds` with each cell's seed replaced, over `cfg.relax_sweeps` sweeps in order of
+    travel, by the IK's solution (cell centre, `seed_normal`) from a neighbour's seed whose travel is
+    `RELAX_GAIN_S` less, wherever that solution needs at least `RELAX_GAIN_S` less travel than the
+    cell's own seed: the travel field then has no isolated peaks, so that neither the planner's reach
+    check nor its IK start from a far posture where a near one reaches the same cell."""
+    from planning.ik import IKConfig, RacketIK
+
+    ik = RacketIK(spec, IKConfig(posture_iterations=REFINE_POSTURE_ITERATIONS))
+    normal = np.asarray(cfg.seed_normal, dtype=np.float64)
+    out = seeds.copy()
+    shape = np.array(occupied.shape)
+    travel = np.where(occupied, _travel_and_margin(spec, out)[0], np.inf)
+    for _ in range(cfg.relax_sweeps):
+        changed = 0
+        cells = np.argwhere(occupied)
+        for cell in cells[np.argsort(travel[tuple(cells.T)], kind="stable")]:
+            here = float(travel[tuple(cell)])
+            near = [tuple(cell + d) for d in _NEIGHBOURS]
+            near = [n for n in near if np.all((np.array(n) >= 0) & (np.array(n) < shape)) and occupied[n]]
+            near = sorted((n for n in near if travel[n] < here - RELAX_GAIN_S), key=lambda n: travel[n])
+            centre = lo + (cell + 0.5) * cfg.cell_m
+            for n in near[:2]:
+                sol = ik.solve_pose(centre, normal, out[n])
+                t_sol = float(np.max(np.abs(sol.q - spec.q_ready) / spec.dq_max))
+                if sol.reached and t_sol < here - RELAX_GAIN_S:
+                    out[tuple(cell)], travel[tuple(cell)] = sol.q, t_sol
+                    changed += 1
+                    break
+        if not changed:
+            break
     return out
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import robots
-from planning.region import RegionConfig, compute_region, hitting_region
+from planning.region import RELAX_GAIN_S, RegionConfig, compute_region, hitting_region
 from ttbot.errors import ConfigError
 
 SMALL = RegionConfig(samples=40_000, refine_seeds=False)
@@ -77,6 +77,20 @@ def test_refined_seeds_put_the_racket_at_the_cell_centre_facing_the_seed_normal(
         assert np.arccos(min(1.0, data.oMf[fid].rotation[:, 2] @ normal)) < 3e-3
         assert np.all(q >= spec.q_min) and np.all(q <= spec.q_max)
     assert refined >= 0.6 * len(cells)
+
+
+def test_relaxed_seeds_need_no_more_travel_than_the_refined_ones(spec: robots.RobotSpec) -> None:
+    """The relaxation only ever replaces a cell's seed by one that needs `RELAX_GAIN_S` less travel
+    from the ready pose (a refinement that ended in a far posture, taken over from a neighbour): on
+    the coarse grid it lowers some cells' travel by tenths of a second and raises none."""
+    relaxed = compute_region(spec, COARSE)
+    plain = compute_region(spec, dataclasses.replace(COARSE, relax_sweeps=0))
+    assert np.array_equal(relaxed.occupied, plain.occupied)
+    occ = relaxed.occupied
+    gain = plain.travel_s[occ] - relaxed.travel_s[occ]
+    changed = ~np.all(np.isclose(relaxed.seeds[occ], plain.seeds[occ]), axis=1)
+    assert np.all(gain[changed] >= RELAX_GAIN_S) and np.all(gain[~changed] == 0.0)
+    assert changed.sum() >= 0.05 * occ.sum() and gain.max() > 0.2
 
 
 def test_region_cache_round_trip(spec: robots.RobotSpec, tmp_path, monkeypatch) -> None:  # noqa: ANN001
