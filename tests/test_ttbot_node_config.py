@@ -51,3 +51,16 @@ def test_the_trials_hand_their_nodes_the_settings_they_share():
     assert (TrialsConfig().timeout_s, NodeConfig().timeout_s) == (60.0, 30.0)  # each its own default
     with pytest.raises(ConfigError, match="camera_mode = 'x': must be projected, drawn or rendered"):
         TrialsConfig(camera_mode="x")
+
+
+def test_trials_play_the_full_table_rig_unless_told_otherwise_and_their_nodes_load_the_same():
+    """With no rig named, the trials' world and every node they start load the bundled `full_table`
+    rig (a pair over each half), not the robot's pair alone that a lone node defaults to."""
+    from perception.rig import bundled_rig_path, load_rig
+
+    default = TrialsConfig()
+    assert default.rig_file() == str(bundled_rig_path("full_table"))
+    assert default.node_config("tt/w0").rig == default.rig_file()
+    assert len(load_rig(default.rig_file()).pairs) == 2
+    assert TrialsConfig(rig="r.yaml").node_config("tt/w0").rig == "r.yaml"
+    assert NodeConfig().rig == ""  # a node on its own: the bundled default pair

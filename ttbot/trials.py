@@ -42,11 +42,18 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("ttbot.trials")
 
+# The bundled rig trials play with when none is named: the robot's pair and its mirror image over the
+# opponent's half, so that the ball is seen from the opponent's racket on (a serve from the server's
+# racket, an elite shot 0.15 s before the net). `perception/rigs/default.yaml`, the robot's pair alone,
+# is what `ttbot run perception` and the perception commands default to.
+TRIALS_RIG = "full_table"
+
 
 @dataclass(frozen=True, kw_only=True)
 class TrialsConfig(NodeSettings):
     """The options of `ttbot trials` (see its --help): the settings its nodes share (`NodeSettings`:
-    prefix, rig, robot, predictor, target, timeout_s) and the trials' own."""
+    prefix, rig, robot, predictor, target, timeout_s) and the trials' own. A `rig` of "" is the bundled
+    `TRIALS_RIG` (`rig_file`), for the world and its nodes alike."""
 
     timeout_s: float = 60.0  # a trial's default: longer than a lone node's (`NodeSettings.timeout_s`)
     n: int = 100
@@ -91,11 +98,17 @@ class TrialsConfig(NodeSettings):
         check(mode in CAMERA_MODES, self, "camera_mode", one_of(CAMERA_MODES), mode)
         super().__post_init__()  # the predictor, the target
 
+    def rig_file(self) -> str:
+        """The rig file the trials' world and perception node load: `rig`, or the bundled `TRIALS_RIG`."""
+        from perception.rig import bundled_rig_path
+
+        return self.rig or str(bundled_rig_path(TRIALS_RIG))
+
     def node_config(self, prefix: str) -> NodeConfig:
         """The config of the nodes these trials start under `prefix` (a worker's own): the settings they
         share, the whole trigger-to-action latency to plan for, and free-running in real time."""
         return NodeConfig(
-            **{**self.node_settings(), "prefix": prefix},
+            **{**self.node_settings(), "prefix": prefix, "rig": self.rig_file()},
             latency_s=self.perception_latency_s + self.actuation_latency_s,
             free=self.realtime,
             loss=self.faults.loss,
@@ -144,7 +157,7 @@ def _trial_world(config: TrialsConfig) -> TrialWorld:
     latency = LatencyModel(perception_s=perception_s, actuation_s=config.actuation_latency_s)
     return TrialWorld(
         robots.load(config.robot),
-        perception.rig.load_rig(config.rig or None),
+        perception.rig.load_rig(config.rig_file()),
         config.camera_mode,
         TrialConfig(latency=latency, ball_spread=config.ball_spread, faults=config.faults),
     )

@@ -44,7 +44,12 @@ def _add_play_options(p: argparse.ArgumentParser) -> None:
     src.add_argument("--distribution", default="amateur", help="launcher distribution (default amateur)")
     src.add_argument("--balls", default="", help="a ball file (JSON Lines); its first N balls are played")
     p.add_argument("--robot", default="kr6")
-    p.add_argument("--rig", default="", help="camera rig file (default: the bundled stereo pair)")
+    p.add_argument(
+        "--rig",
+        default="",
+        help="camera rig file (default: the bundled full_table rig, a stereo pair over each half; "
+        "perception/rigs/default.yaml is the robot's pair alone)",
+    )
     p.add_argument("--camera-mode", default="drawn", choices=CAMERA_MODES)
     p.add_argument("--predictor", default="hybrid", choices=PREDICTORS)
     p.add_argument("--target", type=_xy, default=(0.9, 0.0), help="landing target X,Y [m] (default 0.9,0)")
