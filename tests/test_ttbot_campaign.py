@@ -332,3 +332,15 @@ def test_ray_plays_the_local_executors_trials_listening_on_loopback_only(local_r
     assert addresses and all(is_loopback(a) for a in addresses), addresses
     assert result.executor == "ray" and result.trials_run == 4
     assert signature(tmp_path) == signature(full)
+
+
+def test_a_cell_without_a_rig_is_the_cell_of_the_bundled_rig_it_plays():
+    """A cell naming no rig plays the trials' default rig (full_table): it is that rig's cell, and not
+    the cell of the robot's pair alone, so a stored result of the one is never taken for the other."""
+    from perception.rig import bundled_rig_path
+    from ttbot.campaign.grid import cell_id
+    from ttbot.trials import TrialsConfig
+
+    default = cell_id(TrialsConfig())
+    assert default == cell_id(TrialsConfig(rig=str(bundled_rig_path("full_table"))))
+    assert default != cell_id(TrialsConfig(rig=str(bundled_rig_path("default"))))

@@ -192,9 +192,11 @@ def _show(value: Any) -> str:
 
 def cell_id(config: TrialsConfig) -> str:
     """12 hex digits naming what decides a cell's trials: its options but `n` (trial i is the same in a
-    campaign of any size, so a larger `n` extends a cell), the contents of its ball and rig files, and
-    the ball model the world flies ($TTBOT_BALL_MODEL's contents, or the shipped one)."""
+    campaign of any size, so a larger `n` extends a cell), the contents of its ball and rig files (the
+    bundled default rig's when it names none), and the ball model the world flies ($TTBOT_BALL_MODEL's
+    contents, or the shipped one)."""
     identity: dict[str, Any] = {k: getattr(config, k) for k in CELL_OPTIONS if k != "n"}
+    identity["rig"] = config.rig_file()  # the file a rig of "" stands for: its contents decide
     for key in FILE_OPTIONS:
         if identity[key]:
             identity[key] = _digest(identity[key])
