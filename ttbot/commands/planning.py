@@ -4,8 +4,9 @@ The benchmark: balls from `sim.launcher.launch(distribution, n, seed)` fly alone
 world (`sim.flight.fly`); their positions, with Gaussian noise (`--obs-noise-m`, each ball its own
 noise stream), are fed at the rig's trigger rate to the predictor (`prediction.predictor.Predictor`
 in its "physics" mode: the filter's estimate and covariance rolled forward by the flight and bounce
-model) while the ball is in view of both cameras of the rig's first pair (`--rig`, default the
-bundled one); its `BallPrediction`s are what the planner sees. They go, with the state of an arm that
+model) while the ball is in view of both cameras of one of the rig's pairs (`--rig`, default the
+trials' own, `ttbot.trials.TRIALS_RIG`: a pair over each half); its `BallPrediction`s are what the
+planner sees. They go, with the state of an arm that
 follows its commands exactly, to the closed loop's own `planning.session.HitSession` (the planner
 node's), so plans are made where the closed loop makes them:
 
@@ -64,7 +65,10 @@ def register(sub: argparse._SubParsersAction, bench: argparse._SubParsersAction)
         "--lead-s", type=float, default=None,
         help="plan this long before the hitting plane [s] (default: at the loop's first prediction)",
     )  # fmt: skip
-    p.add_argument("--rig", default=None, help="camera rig YAML whose view gives the observations")
+    p.add_argument(
+        "--rig", default=None,
+        help="camera rig YAML whose view gives the observations (default: the trials' full_table rig)",
+    )  # fmt: skip
     p.add_argument("--hit-plane-x", type=float, default=-1.6, help="the hitting plane's x [m] (default -1.6)")
     p.add_argument(
         "--obs-noise-m", type=float, default=0.003, help="observation noise std [m] (default 0.003)"
@@ -91,13 +95,18 @@ def _interp(times: np.ndarray, values: np.ndarray, t: float) -> np.ndarray:
 
 
 def _visible_from(flight: Any, rig: Any, dt: float) -> tuple[float, float]:
-    """First and last frame time [s] at which both cameras of the rig's first pair see the ball."""
+    """First frame time [s] at which both cameras of one of the rig's pairs see the ball, and the last
+    of the frames from there on that one of them does."""
     cams = {c.name: c for c in rig.cameras}
-    a, b = (cams[n] for n in rig.pairs[0])
     t = np.arange(0.0, float(flight.times[-1]) + 1e-9, dt)
     pos = np.array([_interp(flight.times, flight.pos, float(s)) for s in t])
-    seen = a.in_view(a.project(pos)) & b.in_view(b.project(pos)) & (a.to_camera(pos)[:, 2] > 0)
-    seen &= b.to_camera(pos)[:, 2] > 0
+    seen = np.zeros(t.size, dtype=bool)
+    for pair in rig.pairs:
+        a, b = (cams[n] for n in pair)
+        seen |= (
+            a.in_view(a.project(pos)) & b.in_view(b.project(pos))
+            & (a.to_camera(pos)[:, 2] > 0) & (b.to_camera(pos)[:, 2] > 0)
+        )  # fmt: skip
     if not seen.any():
         return math.inf, math.inf
     first = int(np.argmax(seen))
@@ -189,7 +198,9 @@ class _PlanBench:
         tic = time.perf_counter()
         self.session = HitSession(self.spec, target=self.target)  # the loop's, a new planner per ball
         self.setup_s = time.perf_counter() - tic
-        self.rig = load_rig(args.rig)
+        from ttbot.trials import TrialsConfig
+
+        self.rig = load_rig(args.rig or TrialsConfig().rig_file())
         self.frame_dt, self.latency = 1.0 / self.rig.trigger_hz, LatencyModel().perception_s
         self.init_points = EstimatorConfig().init_points
         self.safety = SafetyLayer(self.spec, self.session.planner.config.safety)
