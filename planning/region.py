@@ -245,6 +245,13 @@ REFINE_POSTURE_ITERATIONS = 3  # the refinement's IK pulls the free rotation tow
 _NEIGHBOURS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
 
 
+def _neighbours(cell: NDArray[np.intp], mask: NDArray[np.bool_]) -> list[tuple[int, ...]]:
+    """The face neighbours of `cell` (i, j, k) inside the grid where `mask` is True."""
+    shape = np.array(mask.shape)
+    near = (cell + d for d in _NEIGHBOURS)
+    return [tuple(int(v) for v in n) for n in near if np.all((n >= 0) & (n < shape)) and mask[tuple(n)]]
+
+
 def _refine(
     spec: RobotSpec, cfg: RegionConfig, lo: FloatArray, occupied: NDArray[np.bool_], seeds: FloatArray,
     travel_s: FloatArray,
@@ -258,7 +265,6 @@ def _refine(
     done = np.zeros(occupied.shape, dtype=bool)
     cells = np.argwhere(occupied)
     cells = cells[np.argsort(travel_s[tuple(cells.T)], kind="stable")]
-    shape = np.array(occupied.shape)
     for first in (True, False):  # the samples, then the cells left from refined neighbours
         for cell in cells:
             i, j, k = cell
@@ -267,8 +273,7 @@ def _refine(
             if first:
                 starts = [seeds[i, j, k]]
             else:
-                near = [cell + d for d in _NEIGHBOURS]
-                starts = [out[tuple(n)] for n in near if np.all((n >= 0) & (n < shape)) and done[tuple(n)]]
+                starts = [out[n] for n in _neighbours(cell, done)]
             centre = lo + (cell + 0.5) * cfg.cell_m
             for q in starts[:3]:
                 sol = ik.solve_pose(centre, normal, q)
@@ -294,20 +299,18 @@ def _relax(
     ik = RacketIK(spec, IKConfig(posture_iterations=REFINE_POSTURE_ITERATIONS))
     normal = np.asarray(cfg.seed_normal, dtype=np.float64)
     out = seeds.copy()
-    shape = np.array(occupied.shape)
     travel = np.where(occupied, _travel_and_margin(spec, out)[0], np.inf)
     for _ in range(cfg.relax_sweeps):
         changed = 0
         cells = np.argwhere(occupied)
         for cell in cells[np.argsort(travel[tuple(cells.T)], kind="stable")]:
             here = float(travel[tuple(cell)])
-            near = [tuple(cell + d) for d in _NEIGHBOURS]
-            near = [n for n in near if np.all((np.array(n) >= 0) & (np.array(n) < shape)) and occupied[n]]
-            near = sorted((n for n in near if travel[n] < here - RELAX_GAIN_S), key=lambda n: travel[n])
+            lower = (n for n in _neighbours(cell, occupied) if travel[n] < here - RELAX_GAIN_S)
+            near = sorted(lower, key=lambda n: travel[n])
             centre = lo + (cell + 0.5) * cfg.cell_m
             for n in near[:2]:
                 sol = ik.solve_pose(centre, normal, out[n])
-                t_sol = float(np.max(np.abs(sol.q - spec.q_ready) / spec.dq_max))
+                t_sol = float(_travel_and_margin(spec, sol.q)[0])
                 if sol.reached and t_sol < here - RELAX_GAIN_S:
                     out[tuple(cell)], travel[tuple(cell)] = sol.q, t_sol
                     changed += 1
